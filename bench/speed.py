@@ -13,12 +13,23 @@ Figures, per model:
 - fps_batch1 / fps_batch64: forecasts (10 frames from 50 observed) per second under
   `torch.inference_mode()`, at batch 1 and batch 64 (batch / median time of one call).
 - rollout_50s_s: seconds to forecast 1,250 frames (50 s at 25 fps) from one 50-frame observation.
+- train_gflop_per_iter / forecast_gflop_batch1: floating-point operations (multiply-add = 2) of
+  one training iteration's forward and backward pass, and of one 10-frame forecast at batch 1,
+  counted by `torch.utils.flop_counter.FlopCounterMode` over the matrix products that actually run
+  (element-wise work and the optimiser step are not counted; they are a small share of every model
+  but dct_mlp).
 - peak_mem_mb: memory of training, measured as the growth of the process's peak resident set size
   (`resource.getrusage(...).ru_maxrss`) over its resident set just before the model is built, across
   model construction and the training iterations: weights, gradients, Adam state and the activations
   of a batch-16 iteration. `tracemalloc` cannot see torch's allocations, and ru_maxrss is a
   high-water mark for the whole process, so every model is measured in a fresh process (spawned)
   where no earlier model can have set the mark. Includes allocator slack, so it is an upper bound.
+
+The machine's peak matrix-product rate (`machine.peak_gemm_gflops`: a square float32 product of
+side 2,048, same threads, in its own process) turns the FLOP counts into bounds: no implementation
+of a model's mathematics can train faster than `train_gflop_per_iter / peak_gemm_gflops` seconds
+per iteration on this CPU. `speedup_bounds()` compares that floor with res_gru's measured times,
+which says whether the paper's GPU ratios can be reached here at all.
 
 Quick mode keeps every size and cuts repetitions (1 warm-up and 2 timed training iterations, 1 + 2
 calls per throughput figure) and times a 250-frame rollout instead of 1,250 frames, extrapolating
@@ -57,7 +68,10 @@ METRICS = [
     "fps_batch64",
     "rollout_50s_s",
     "peak_mem_mb",
+    "train_gflop_per_iter",
+    "forecast_gflop_batch1",
 ]
+PAPER_RATIOS = {"train": 2.0, "fps": 2.3}  # HMR over Res-GRU on a GPU, the paper's Table 3
 PAPER_NOTE = (
     "The HMR paper (CVPR 2019, Table 3) reports, on a GPU, HMR at 0.66x Res-GRU's parameters, "
     "2.0x faster training and 2.3x the test FPS."
@@ -89,6 +103,8 @@ class Spec:
     # (see the module docstring).
     rollout_measure_frames: int | None = None
     max_calls: int = 500
+    gemm_size: int = 2048
+    gemm_seconds: float = 2.0
 
     def model_config(self, name: str) -> dict[str, Any]:
         """Config overrides of model `name`; dct_mlp's window always matches the protocol's."""
@@ -112,6 +128,7 @@ QUICK = Spec(
     infer_min_seconds=0.0,
     rollout_calls=1,
     rollout_measure_frames=250,
+    gemm_seconds=0.5,
 )
 
 
@@ -146,6 +163,32 @@ def _time_calls(
     return times
 
 
+def _count_gflop(fn: Callable[[], Any]) -> float:
+    from torch.utils.flop_counter import FlopCounterMode
+
+    counter = FlopCounterMode(display=False)
+    with counter:
+        fn()
+    return counter.get_total_flops() / 1e9
+
+
+def peak_gemm_gflops(size: int, seconds: float, threads: int | None) -> float:
+    """Best rate of a square float32 matrix product of side `size`, in GFLOP/s (2 per multiply-add).
+
+    The best rather than the median of the timed calls: it estimates what the core can do, and
+    other processes only ever slow a call down.
+    """
+    import torch
+
+    if threads is not None:
+        torch.set_num_threads(threads)
+    generator = torch.Generator().manual_seed(0)
+    a = torch.randn(size, size, generator=generator)
+    b = torch.randn(size, size, generator=generator)
+    times = _time_calls(lambda: a @ b, 1, 3, seconds, 1000)
+    return 2.0 * size**3 / min(times) / 1e9
+
+
 def measure_model(name: str, spec: Spec, threads: int | None) -> dict[str, Any]:
     """All figures of one model, in this process (run it in a fresh one; see the module doc)."""
     import torch
@@ -166,7 +209,7 @@ def measure_model(name: str, spec: Spec, threads: int | None) -> dict[str, Any]:
     target = torch.randn(spec.batch, spec.predicted, dim, generator=generator)
 
     result: dict[str, Any] = {"params": model.count_parameters(tf_biases=True)}
-    train_s = None
+    train_s = train_gflop = None
     if model.trainable:
         model.train()
         optimiser = torch.optim.Adam(model.parameters(), lr=1e-3)
@@ -185,8 +228,13 @@ def measure_model(name: str, spec: Spec, threads: int | None) -> dict[str, Any]:
             spec.max_calls,
         )
         train_s = statistics.median(times) * 1000.0
+        optimiser.zero_grad(set_to_none=True)
+        train_gflop = _count_gflop(
+            lambda: torch.nn.functional.mse_loss(model(observed, spec.predicted), target).backward()
+        )
         del optimiser
     result["train_s_per_1000_iter"] = train_s
+    result["train_gflop_per_iter"] = train_gflop
     result["peak_mem_mb"] = max(_max_rss_bytes() - baseline, 0) / 2**20
 
     model.eval()
@@ -201,6 +249,10 @@ def measure_model(name: str, spec: Spec, threads: int | None) -> dict[str, Any]:
                 spec.max_calls,
             )
             result[key] = batch / statistics.median(times)
+            if batch == 1:
+                result["forecast_gflop_batch1"] = _count_gflop(
+                    lambda obs=obs: model(obs, spec.predicted)
+                )
         obs = torch.randn(1, spec.observed, dim, generator=generator)
         frames = spec.rollout_frames
         if spec.rollout_measure_frames is not None:
@@ -304,12 +356,20 @@ def run(
         configs[name] = {"dim": figures.pop("dim"), **figures.pop("config")}
         per_model[name] = {key: figures[key] for key in METRICS}
 
+    if progress:
+        print("peak matrix-product rate ...", end="", file=sys.stderr, flush=True)
+    with context.Pool(1) as pool:
+        peak = pool.apply(peak_gemm_gflops, (spec.gemm_size, spec.gemm_seconds, threads))
+    if progress:
+        print(f" {peak:.1f} GFLOP/s", file=sys.stderr, flush=True)
+
     settings = dataclasses.asdict(spec)
     settings["quick"] = bool(quick)
     settings["configs"] = configs
     settings["wall_s"] = wall
     machine = machine_info()
     machine["load_average_1min_at_start"] = load_before
+    machine["peak_gemm_gflops"] = peak
     return {
         "machine": machine,
         "torch_threads": used_threads,
@@ -318,11 +378,41 @@ def run(
     }
 
 
+def speedup_bounds(
+    result: dict[str, Any], model: str = "hmr", reference: str = "res_gru"
+) -> dict[str, float] | None:
+    """Largest speed-ups over `reference`'s measured figures that `model`'s arithmetic allows here.
+
+    Running every FLOP at the machine's peak matrix-product rate is the fastest any implementation
+    of `model` can go: training no faster than `train_gflop_per_iter / peak` seconds per
+    iteration, forecasts no more than `peak / forecast_gflop_batch1` per second (at any batch, as
+    the work grows linearly with it). None when a figure is missing.
+    """
+    models = result.get("models", {})
+    peak = result.get("machine", {}).get("peak_gemm_gflops")
+    ours, ref = models.get(model), models.get(reference)
+    if not peak or ours is None or ref is None:
+        return None
+    needed = ("train_gflop_per_iter", "forecast_gflop_batch1")
+    measured = ("train_s_per_1000_iter", "fps_batch1", "fps_batch64")
+    if not all(ours.get(key) for key in needed) or not all(ref.get(key) for key in measured):
+        return None
+    floor_train_s = ours["train_gflop_per_iter"] / peak * 1000.0
+    ceiling_fps = peak / ours["forecast_gflop_batch1"]
+    return {
+        "train": ref["train_s_per_1000_iter"] / floor_train_s,
+        "fps_batch1": ceiling_fps / ref["fps_batch1"],
+        "fps_batch64": ceiling_fps / ref["fps_batch64"],
+    }
+
+
 def _fmt(value: float | None, unit: str) -> str:
     if value is None:
         return "-"
     if unit == "params":
         return f"{value / 1e6:.2f}M"
+    if unit == "gflop" and value < 1:
+        return f"{value:.3f}"
     if value >= 100:
         return f"{value:.0f}"
     if value >= 10:
@@ -340,6 +430,7 @@ def format_table(result: dict[str, Any]) -> str:
         ("fps_batch64", "FPS b=64", "fps", False),
         ("rollout_50s_s", "50 s rollout s", "s", True),
         ("peak_mem_mb", "train peak MB", "mb", False),
+        ("train_gflop_per_iter", "GFLOP/it", "gflop", False),
     ]
     models = result["models"]
     ref = models.get("res_gru")
@@ -355,7 +446,9 @@ def format_table(result: dict[str, Any]) -> str:
         row = [name]
         for key, _, unit, inverse in columns:
             row.append(_fmt(figures.get(key), unit) + ratio(key, figures.get(key), inverse))
+        row.append(_fmt(_train_rate(figures), "gflops"))
         rows.append(row)
+    rows[0].append("train GFLOP/s")
     widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
     lines = ["  ".join(cell.rjust(w) for cell, w in zip(row, widths, strict=True)) for row in rows]
     lines.insert(1, "  ".join("-" * w for w in widths))
@@ -380,6 +473,7 @@ def format_table(result: dict[str, Any]) -> str:
         ),
         PAPER_NOTE,
     ]
+    notes += _bound_notes(result)
     loads = [machine.get("load_average_1min_at_start"), machine.get("load_average_1min")]
     loads = [load for load in loads if load is not None]
     cores = machine.get("usable_cores") or machine.get("logical_cores") or 1
@@ -391,6 +485,39 @@ def format_table(result: dict[str, Any]) -> str:
             "cores); rerun on an idle machine before quoting these figures."
         )
     return "\n".join(lines + notes)
+
+
+def _train_rate(figures: dict[str, Any]) -> float | None:
+    gflop, seconds = figures.get("train_gflop_per_iter"), figures.get("train_s_per_1000_iter")
+    return gflop / (seconds / 1000.0) if gflop and seconds else None
+
+
+def _bound_notes(result: dict[str, Any]) -> list[str]:
+    peak = result.get("machine", {}).get("peak_gemm_gflops")
+    if peak:
+        lines = [
+            f"GFLOP/it: one training iteration (forward + backward), counted; train GFLOP/s: that "
+            f"over the measured time. Peak matrix-product rate here: {peak:.1f} GFLOP/s."
+        ]
+    else:
+        return []
+    bounds = speedup_bounds(result)
+    if bounds is None:
+        return lines
+    lines.append(
+        f"Arithmetic bound: even at {peak:.1f} GFLOP/s for every FLOP, hmr could train at most "
+        f"{bounds['train']:.2f}x as fast as res_gru runs here and forecast at most "
+        f"{bounds['fps_batch1']:.2f}x (batch 1) / {bounds['fps_batch64']:.2f}x (batch 64) its FPS."
+    )
+    if (
+        bounds["train"] < PAPER_RATIOS["train"]
+        or min(bounds["fps_batch1"], bounds["fps_batch64"]) < PAPER_RATIOS["fps"]
+    ):
+        lines.append(
+            "So the paper's GPU ratios cannot be reached on this CPU at these sizes by any "
+            "implementation of the same mathematics: HMR buys parallelism with FLOPs."
+        )
+    return lines
 
 
 def _write_json_atomic(path: str, payload: dict[str, Any]) -> None:

@@ -20,6 +20,8 @@ TINY_SPEC = dataclasses.replace(
     throughput_batch=4,
     rollout_frames=40,
     rollout_measure_frames=12,
+    gemm_size=32,
+    gemm_seconds=0.0,
     overrides={
         "hmr": {"hidden": 8, "steps": 2},
         "res_gru": {"hidden": 8},
@@ -84,3 +86,64 @@ def test_json_is_written_atomically(tmp_path):
     speed._write_json_atomic(str(out), {"a": 1})
     assert json.loads(out.read_text()) == {"a": 1}
     assert [p.name for p in out.parent.iterdir()] == ["result.json"]
+
+
+def test_peak_rate_is_measured(bench_json):
+    peak = bench_json["machine"]["peak_gemm_gflops"]
+    assert isinstance(peak, float) and math.isfinite(peak) and peak > 0
+
+
+def test_forecast_flops_match_a_hand_count(bench_json):
+    # res_gru at batch 1: a GRU step costs 2 * 3H * (D + H) (input and recurrent products); the
+    # encoder runs t - 1 steps, the decoder `predicted` steps, each followed by the H x D output.
+    s = TINY_SPEC
+    hidden, dim = s.overrides["res_gru"]["hidden"], s.dim
+    gru_step = 2 * 3 * hidden * (dim + hidden)
+    expected = (s.observed - 1) * gru_step + s.predicted * (gru_step + 2 * hidden * dim)
+    got = bench_json["models"]["res_gru"]["forecast_gflop_batch1"] * 1e9
+    assert got == pytest.approx(expected, rel=1e-9)
+
+
+def test_training_flops_are_two_to_three_forward_passes(bench_json):
+    # Backward costs one product per weight gradient plus one per input gradient still needed.
+    for name in ("hmr", "res_gru", "lstm3lr"):
+        figures = bench_json["models"][name]
+        forward = figures["forecast_gflop_batch1"] * TINY_SPEC.batch
+        assert 2 * forward < figures["train_gflop_per_iter"] <= 3 * forward + 1e-12, name
+
+
+def _result(peak, hmr_train_gflop, hmr_forecast_gflop):
+    return {
+        "machine": {"peak_gemm_gflops": peak, "cpu": "test"},
+        "models": {
+            "hmr": {
+                "train_gflop_per_iter": hmr_train_gflop,
+                "forecast_gflop_batch1": hmr_forecast_gflop,
+                "train_s_per_1000_iter": 2000.0,
+                "fps_batch1": 10.0,
+                "fps_batch64": 20.0,
+            },
+            "res_gru": {
+                "train_gflop_per_iter": 20.0,
+                "forecast_gflop_batch1": 0.4,
+                "train_s_per_1000_iter": 600.0,
+                "fps_batch1": 50.0,
+                "fps_batch64": 100.0,
+            },
+        },
+    }
+
+
+def test_speedup_bounds_from_peak_rate():
+    bounds = speed.speedup_bounds(_result(peak=100.0, hmr_train_gflop=85.0, hmr_forecast_gflop=2.0))
+    # Floor: 85 GFLOP / 100 GFLOP/s = 0.85 s per iteration against res_gru's measured 0.6 s;
+    # ceiling: 100 / 2 = 50 forecasts per second against res_gru's 50 and 100.
+    assert bounds == pytest.approx({"train": 600 / 850, "fps_batch1": 1.0, "fps_batch64": 0.5})
+    assert speed.speedup_bounds({"machine": {}, "models": {}}) is None
+
+
+def test_table_says_when_the_paper_ratios_are_out_of_reach():
+    slow = speed.format_table(_result(peak=100.0, hmr_train_gflop=85.0, hmr_forecast_gflop=2.0))
+    assert "Arithmetic bound" in slow and "cannot be reached" in slow
+    fast = speed.format_table(_result(peak=1000.0, hmr_train_gflop=85.0, hmr_forecast_gflop=2.0))
+    assert "Arithmetic bound" in fast and "cannot be reached" not in fast
