@@ -56,14 +56,17 @@ Implementation notes (speed without changing the mathematics):
   CPU: the context-window product as a `conv1d`, a hand-written autograd function for the window
   shifts, and `torch.compile` (about 15% faster training after about a minute of compilation).
 
-Speed on CPU (measure with `bench/speed.py`): one forward pass at the paper's sizes and batch 16
-costs about 14.2 GMAC (U on the context window alone: 10 steps x 784 frames x 900 x 1800), against
-3.1 GMAC for res_gru. HMR's advantage is parallelism: 10 synchronous steps of large matrix products
-instead of res_gru's 59 sequential small ones, which pays on a GPU, where res_gru's small products
-leave most of the chip idle (the paper's 2.0x training and 2.3x test speed-ups). A few CPU cores
-are already kept busy by res_gru's products and run HMR's near their peak, so on CPU HMR trains
-about 2x slower than res_gru, forecasts 10 frames at batch 1 at about the same speed, and is faster
-only for long rollouts, whose cost is its small decoder (a 300-unit LSTM against a 1024-unit GRU).
+Speed on CPU (`hmrsim bench speed`, which counts the FLOPs and measures the machine's peak
+matrix-product rate): at the paper's sizes one training iteration (batch 16, forward and backward)
+costs 85 GFLOP against Res-GRU's 18.4, and a 10-frame forecast 1.77 GFLOP against 0.39, 4.6x
+in both cases; U on the context window alone is 10 steps x 784 frames x 900 x 1800 multiply-adds
+per forward pass. HMR's advantage is parallelism: 10 synchronous steps of large matrix products
+instead of Res-GRU's 59 sequential small ones, which pays on a GPU, where Res-GRU's small products
+leave most of the chip idle (the paper's 2.0x training and 2.3x test speed-ups). A CPU core is
+already kept busy by Res-GRU's products, and HMR's training runs at about two thirds of the core's
+peak rate, so even a perfect implementation of these equations could not reach the paper's ratios
+on a CPU (the benchmark prints the bound); HMR is faster there only for long rollouts, whose cost
+is its small decoder (a 300-unit LSTM against a 1024-unit GRU).
 """
 
 from __future__ import annotations
