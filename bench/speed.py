@@ -34,7 +34,7 @@ which says whether the paper's GPU ratios can be reached here at all.
 Quick mode keeps every size and cuts repetitions (1 warm-up and 2 timed training iterations, 1 + 2
 calls per throughput figure) and times a 250-frame rollout instead of 1,250 frames, extrapolating
 linearly through the 10-frame forecast time (a rollout costs one encoding plus a constant cost per
-frame), so its figures are noisier, not different in kind. It takes about 1-1.5 minutes on 2 idle
+frame), so its figures are noisier, not different in kind. It takes about 1.5-2 minutes on 2 idle
 cores (much longer on a busy machine: the table then carries a warning with the load average).
 On a shared machine `--threads 1` gives steadier figures: an OpenMP thread waiting for a descheduled
 sibling can slow multi-threaded kernels down several-fold.
@@ -229,8 +229,12 @@ def measure_model(name: str, spec: Spec, threads: int | None) -> dict[str, Any]:
         )
         train_s = statistics.median(times) * 1000.0
         optimiser.zero_grad(set_to_none=True)
-        train_gflop = _count_gflop(
-            lambda: torch.nn.functional.mse_loss(model(observed, spec.predicted), target).backward()
+        # Counted on one sequence and scaled: every model's matrix products grow linearly with
+        # the batch (tested), and the count runs at full price, which quick mode cannot afford.
+        train_gflop = spec.batch * _count_gflop(
+            lambda: torch.nn.functional.mse_loss(
+                model(observed[:1], spec.predicted), target[:1]
+            ).backward()
         )
         del optimiser
     result["train_s_per_1000_iter"] = train_s
@@ -474,17 +478,28 @@ def format_table(result: dict[str, Any]) -> str:
         PAPER_NOTE,
     ]
     notes += _bound_notes(result)
-    loads = [machine.get("load_average_1min_at_start"), machine.get("load_average_1min")]
-    loads = [load for load in loads if load is not None]
     cores = machine.get("usable_cores") or machine.get("logical_cores") or 1
-    if loads and max(loads) > 0.5 * cores:
+    others = _others_load(machine, result.get("torch_threads") or cores)
+    if others is not None and others > 0.5:
         # Other processes competing for the cores make multi-threaded kernels wait on each other;
         # the figures then say more about the machine's load than about the models.
         notes.append(
-            f"WARNING: the machine was busy (1-min load average up to {max(loads):.1f} on {cores} "
-            "cores); rerun on an idle machine before quoting these figures."
+            f"WARNING: the machine was busy (other processes kept about {others:.1f} of {cores} "
+            "cores busy, from the 1-min load average); rerun on an idle machine before quoting "
+            "these figures."
         )
     return "\n".join(lines + notes)
+
+
+def _others_load(machine: dict[str, Any], threads: int) -> float | None:
+    """Load average not due to the benchmark: all of it before the run, less its threads after."""
+    start, end = machine.get("load_average_1min_at_start"), machine.get("load_average_1min")
+    others = []
+    if start is not None:
+        others.append(start)
+    if end is not None:
+        others.append(end - threads)
+    return max(others) if others else None
 
 
 def _train_rate(figures: dict[str, Any]) -> float | None:

@@ -147,3 +147,42 @@ def test_table_says_when_the_paper_ratios_are_out_of_reach():
     assert "Arithmetic bound" in slow and "cannot be reached" in slow
     fast = speed.format_table(_result(peak=1000.0, hmr_train_gflop=85.0, hmr_forecast_gflop=2.0))
     assert "Arithmetic bound" in fast and "cannot be reached" not in fast
+
+
+@pytest.mark.parametrize("name", speed.DEFAULT_MODELS)
+def test_training_flops_grow_linearly_with_the_batch(name):
+    # The benchmark counts one sequence and multiplies by the batch; this is what makes that exact.
+    import torch
+
+    from forecast import models
+
+    dim = TINY_SPEC.model_dim(models.MODELS[name].space)
+    model = models.build(name, dim, **TINY_SPEC.model_config(name))
+
+    def count(batch):
+        observed = torch.randn(batch, TINY_SPEC.observed, dim)
+        target = torch.randn(batch, TINY_SPEC.predicted, dim)
+        return speed._count_gflop(
+            lambda: torch.nn.functional.mse_loss(
+                model(observed, TINY_SPEC.predicted), target
+            ).backward()
+        )
+
+    one = count(1)
+    assert one > 0
+    assert count(3) == pytest.approx(3 * one, rel=1e-12)
+
+
+def test_busy_warning_discounts_the_benchmarks_own_threads():
+    def table(start, end, threads):
+        result = _result(peak=100.0, hmr_train_gflop=85.0, hmr_forecast_gflop=2.0)
+        result["machine"].update(
+            usable_cores=2, load_average_1min_at_start=start, load_average_1min=end
+        )
+        result["torch_threads"] = threads
+        return speed.format_table(result)
+
+    assert "WARNING" not in table(0.3, 1.1, 1)  # the benchmark's one thread, nothing else
+    assert "WARNING" in table(0.3, 2.0, 1)  # another process on the second core
+    assert "WARNING" in table(1.2, 1.0, 1)  # busy before the run began
+    assert "WARNING" not in table(0.1, 2.2, 2)
