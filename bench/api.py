@@ -15,6 +15,7 @@ import time
 
 import torch
 
+from bench.arguments import positive_int
 from forecast import shipped
 from forecast.datasets import load_path
 from forecast.forecaster import Forecaster
@@ -57,7 +58,9 @@ def format_table(result: dict) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="hmrsim bench api", description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=50)
+    parser.add_argument(
+        "--repeats", type=positive_int, default=50, help="timed forecasts per checkpoint (50)"
+    )
     parser.add_argument("--json", help="write the result as JSON")
     args = parser.parse_args(argv)
     result = run(args.repeats)

@@ -35,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bench.arguments import positive_int
 from forecast.errors import UserError
 from forecast.lie import minimal_rotation
 from forecast.motion import Motion
@@ -430,13 +431,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--json", type=Path, help="also write the results here (atomically)")
     parser.add_argument(
         "--windows",
-        type=int,
+        type=positive_int,
         default=None,
         help="at most this many real windows per skeleton (default all)",
     )
     parser.add_argument(
         "--corruption-windows",
-        type=int,
+        type=positive_int,
         default=12,
         help="real windows each corruption is applied to (default 12)",
     )

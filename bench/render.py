@@ -33,6 +33,8 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
+from bench.arguments import positive_int
+
 TARGET_S = 20.0
 OBSERVED = 50
 FPS = 25.0
@@ -161,18 +163,24 @@ def format_table(result: dict[str, Any]) -> str:
 def _size(text: str) -> tuple[int, int]:
     w, _, h = text.lower().partition("x")
     try:
-        return int(w), int(h)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected WIDTHxHEIGHT") from None
+        return positive_int(w), positive_int(h)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: expected WIDTHxHEIGHT, two positive integers"
+        ) from None
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="hmrsim bench render", description=__doc__.split("\n")[0])
-    p.add_argument("--frames", type=int, default=1250, help="forecast frames (default 1250)")
+    p.add_argument(
+        "--frames", type=positive_int, default=1250, help="forecast frames (default 1250)"
+    )
     p.add_argument("--size", type=_size, default=(320, 240), help="WIDTHxHEIGHT (320x240)")
-    p.add_argument("--bodies", type=int, default=3, help="bodies in the scene (default 3)")
-    p.add_argument("--cores", type=int, default=2, help="CPUs to pin the run to (default 2)")
-    p.add_argument("--repeats", type=int, default=1, help="runs; the median is reported")
+    p.add_argument("--bodies", type=positive_int, default=3, help="bodies in the scene (default 3)")
+    p.add_argument(
+        "--cores", type=positive_int, default=2, help="CPUs to pin the run to (default 2)"
+    )
+    p.add_argument("--repeats", type=positive_int, default=1, help="runs; the median is reported")
     p.add_argument("--json", help="also write the figures to this JSON file")
     return p
 

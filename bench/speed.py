@@ -60,6 +60,9 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from bench.arguments import positive_int
+from forecast.errors import UserError
+
 DEFAULT_MODELS = ["hmr", "res_gru", "erd", "lstm3lr", "xyz", "dct_mlp"]
 METRICS = [
     "params",
@@ -334,9 +337,9 @@ def run(
     names = list(models) if models else list(DEFAULT_MODELS)
     for name in names:
         if name not in registry.MODELS:
-            raise ValueError(f"unknown model {name!r}; known models: {registry.available()}")
+            raise UserError(f"unknown model {name!r}; known models: {registry.available()}")
     if threads is not None and threads < 1:
-        raise ValueError(f"threads must be >= 1, got {threads}")
+        raise UserError(f"threads must be >= 1, got {threads}")
     spec = spec or (QUICK if quick else FULL)
 
     load_before = _load_average()
@@ -568,7 +571,9 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         metavar="NAME",
         help=f"models to measure, space or comma separated (default: {','.join(DEFAULT_MODELS)})",
     )
-    parser.add_argument("--threads", type=int, help="torch intra-op threads (default: torch's)")
+    parser.add_argument(
+        "--threads", type=positive_int, help="torch intra-op threads (default: torch's)"
+    )
     return parser
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import time
 from pathlib import Path
 
@@ -14,11 +15,16 @@ from forecast.rollout import Rollout
 
 
 def resolve_input(
-    source: str, data_dir: str | None = None, split: str = "test", sequence: str | None = None
+    source: str,
+    data_dir: str | None = None,
+    split: str = "test",
+    sequence: str | None = None,
+    dataset: str | None = None,
 ) -> Motion:
-    """A recording: a file any loader reads, or a dataset's sequence (by name or index)."""
+    """A recording: a file (read by the `dataset` loader, or the one its suffix implies), or a
+    dataset's sequence (by name or index)."""
     if Path(source).is_file():
-        motions = datasets.load_path(source)
+        motions = datasets.load_path(source, dataset)
         if not motions:
             raise UserError(f"{source}: no motion in the file")
         return motions[0]
@@ -60,8 +66,8 @@ def forecast_motion(
         raise UserError(
             f"--start {start}: must be between 1 and the recording's {len(frames)} frames"
         )
-    if seconds <= 0:
-        raise UserError("--seconds must be positive")
+    if not (seconds > 0 and math.isfinite(seconds)):
+        raise UserError(f"--seconds {seconds}: must be a positive number")
     horizon = int(round(seconds * fc.fps))
     observed = frames[max(0, start - fc.observed) : start]
     truth = frames[start : start + horizon]
@@ -69,7 +75,7 @@ def forecast_motion(
 
 
 def _handle(args: argparse.Namespace) -> int:
-    motion = resolve_input(args.input, args.data_dir, args.split, args.sequence)
+    motion = resolve_input(args.input, args.data_dir, args.split, args.sequence, args.dataset)
     if args.model == "zero_velocity":
         fc = Forecaster.zero_velocity(motion.skeleton, motion.fps)
     else:
@@ -97,12 +103,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "  hmrsim predict --model runs/mouse_hmr --input mouse --data-dir "
             "../shared/data/animals -o mouse.npz\n"
             "  hmrsim predict --model zero_velocity --input walk.bvh --start 200 --seconds 10 "
-            "-o walk.npz"
+            "-o walk.npz\n"
+            "  hmrsim predict --model cmu_hmr --input walking_1.txt --dataset cmu -o walk.npz"
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--model", required=True, help="run folder, shipped name, or zero_velocity")
     p.add_argument("--input", required=True, help="a motion file, or a dataset name")
+    p.add_argument(
+        "--dataset",
+        metavar="NAME",
+        help="loader of an --input file (default: from its suffix; needed for .txt: h36m, cmu, "
+        "fish, mouse)",
+    )
     p.add_argument("--data-dir", help="the dataset's folder (when --input is a dataset)")
     p.add_argument("--split", default="test", choices=["train", "test"])
     p.add_argument("--sequence", help="which sequence of the dataset (name or index)")

@@ -61,6 +61,23 @@ class TrainConfig:
     checkpoint_every: int = 1000
     threads: int = 0  # 0: leave torch's default
 
+    def __post_init__(self) -> None:
+        at_least_one = ("iterations", "batch_size", "lr_decay_every", "observed", "horizon",
+                        "val_every", "val_windows", "checkpoint_every")  # fmt: skip
+        for key in at_least_one:
+            if getattr(self, key) < 1:
+                raise UserError(f"setting {key}={getattr(self, key)}: must be at least 1")
+        positive = {"lr": self.lr, "clip": self.clip}
+        for key, value in positive.items():
+            if not value > 0:  # also catches NaN
+                raise UserError(f"setting {key}={value}: must be positive")
+        if not 0 < self.lr_decay <= 1:
+            raise UserError(f"setting lr_decay={self.lr_decay}: must be in (0, 1]")
+        if not self.position_weight >= 0:
+            raise UserError(f"setting position_weight={self.position_weight}: must be >= 0")
+        if self.threads < 0:
+            raise UserError(f"setting threads={self.threads}: must be >= 0 (0: torch's default)")
+
 
 TRAIN_KEYS = {f.name for f in dataclasses.fields(TrainConfig)}
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -121,13 +122,16 @@ def run(
     size: tuple[int, int] = (320, 240),
     progress: bool = True,
 ) -> dict:
+    for sp in species:
+        if sp not in SPECIES:
+            raise UserError(f"unknown species {sp!r}; choose {', '.join(SPECIES)} or all")
+    if not (seconds > 0 and math.isfinite(seconds)):
+        raise UserError(f"--seconds {seconds}: must be a positive number")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
     report = {"seconds": seconds, "species": {}}
     for sp in species:
-        if sp not in SPECIES:
-            raise UserError(f"unknown species {sp!r}; choose {', '.join(SPECIES)} or all")
         report["species"][sp] = run_species(sp, out, seconds, video_seconds, size, progress)
     report["elapsed_seconds"] = time.perf_counter() - started
     write_atomic(out / "report.json", (json.dumps(report, indent=2) + "\n").encode())

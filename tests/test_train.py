@@ -163,3 +163,38 @@ def test_evaluate_and_score_plots(tmp_path, monkeypatch):
     timeline = tmp_path / "timeline.png"
     assert main(["score", str(rollout), "--plot", str(timeline)]) == 0
     assert timeline.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize(
+    "setting",
+    ["iterations=0", "batch_size=0", "horizon=0", "lr=-1", "lr=nan", "clip=0", "lr_decay=1.5",
+     "position_weight=-1", "threads=-1", "val_every=0"],
+)  # fmt: skip
+def test_out_of_range_training_settings_are_one_clear_error(tmp_path, capsys, setting):
+    out = tmp_path / "run"
+    assert main(["train", "--dataset", "synthetic-mouse", "--model", "hmr", "--set", setting,
+                 "--out", str(out), "--quiet"]) == 2  # fmt: skip
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and f"setting {setting.split('=')[0]}=" in err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("seconds", ["0", "-2", "nan", "inf"])
+def test_predict_rejects_a_bad_length(tmp_path, capsys, seconds):
+    from forecast.shipped import data_path
+
+    out = tmp_path / "r.npz"
+    assert main(["predict", "--model", "zero_velocity", "--input", str(data_path("mouse_s2.npz")),
+                 "--seconds", seconds, "-o", str(out)]) == 2  # fmt: skip
+    assert "--seconds" in capsys.readouterr().err and not out.exists()
+
+
+def test_predict_reads_a_txt_recording_with_its_dataset_named(data_dir, tmp_path, capsys):
+    txt = data_dir / "cmu_mocap_expmap" / "test" / "walking" / "walking_1.txt"
+    out = tmp_path / "walk.npz"
+    assert main(["predict", "--model", "zero_velocity", "--input", str(txt), "-o", str(out)]) == 2
+    assert "--dataset" in capsys.readouterr().err
+    assert main(["predict", "--model", "zero_velocity", "--input", str(txt), "--dataset", "cmu",
+                 "--seconds", "1", "-o", str(out)]) == 0  # fmt: skip
+    rollout = rollout_io.load(out)
+    assert rollout.skeleton.name == "cmu" and len(rollout.predicted) == 60
