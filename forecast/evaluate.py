@@ -88,12 +88,6 @@ def positions_in_root_frame(positions: np.ndarray, skeleton: Skeleton) -> np.nda
     return np.einsum("...ji,...kj->...ki", R, rel)
 
 
-def _rotation_channels(skeleton: Skeleton) -> np.ndarray:
-    """Indices, in the free vector, of the non-root rotation parameters."""
-    joint = np.nonzero(skeleton.dof_mask)[0]
-    return np.flatnonzero(joint > 0)
-
-
 def evaluate_method(fc: Forecaster, ws: WindowSet, metric_names: tuple[str, ...], bar) -> dict:
     """Per-action per-frame errors ``{metric: {action: (T,) array}}``."""
     sk = fc.skeleton
@@ -119,7 +113,7 @@ def evaluate_method(fc: Forecaster, ws: WindowSet, metric_names: tuple[str, ...]
                 )
             else:
                 gt = np.stack([w.future_frames("free") for w in windows])
-                channels = _rotation_channels(sk)
+                channels = kinematics.rotation_channels(sk)
                 out["mae"][action] = metrics.lie_angle_error(pred[..., channels], gt[..., channels])
         if "mje" in metric_names:
             gt_pos = root_frame_positions(np.stack([w.future_frames("lie") for w in windows]), sk)

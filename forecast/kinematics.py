@@ -302,6 +302,12 @@ def _rest_omega(skeleton: Skeleton) -> np.ndarray:
     return omega
 
 
+def rotation_channels(skeleton: Skeleton) -> np.ndarray:
+    """Indices, in the free vector, of the joint rotations: every free number but the root's six."""
+    joint = np.nonzero(skeleton.dof_mask)[0]  # the joint of each free number, in vector order
+    return np.flatnonzero(joint > 0)
+
+
 def dof_mask(skeleton: Skeleton) -> np.ndarray:
     """``(J, 6)`` booleans: the free numbers of the full Lie form (see ``Skeleton.dof_mask``)."""
     return skeleton.dof_mask

@@ -50,6 +50,7 @@ __all__ = [
     "ps_kl",
     "ps_kl_symmetric",
     "per_second",
+    "versus_ground_truth",
 ]
 
 #: Reported horizons of the H3.6M / CMU angle protocol (Martinez et al. 2017, Table 1), in ms.
@@ -751,3 +752,55 @@ def per_second(
         else:
             out.append(float(metric_fn(x[:, sl], y[:, sl], **kwargs)))
     return out
+
+
+def versus_ground_truth(pred: np.ndarray, gt: np.ndarray, fps: int) -> dict[str, object]:
+    """Spectral comparison of one long forecast with the recording it forecasts, second by second.
+
+    For each complete second both cover (blocks of ``fps`` frames of ``pred, gt``, ``(T, D)``
+    each, as in :func:`per_second`): :func:`npss`, :func:`ps_kl` both ways and :func:`ps_entropy`
+    of each, and the mean of each over the seconds (NaN-skipping). Per second rather than over
+    the whole span because these values grow with the number of frequency bins, so only
+    same-length blocks compare (one second: the literature's long-horizon unit). The spectral
+    sets hold this one sequence, so the values are noisier than set-level figures over many test
+    windows. The same features serve every metric and second: those that move in either
+    sequence over the span (:func:`varying_channels`). A second in which the ground truth has no
+    power at all has NaN for NPSS.
+
+    Returns:
+        ``{"seconds": n, "features": d, "mean": {metric: float}, "per_second": {metric: [n]}}``
+        with metrics ``npss``, ``ps_kl_pred_gt``, ``ps_kl_gt_pred``, ``ps_entropy_pred``,
+        ``ps_entropy_gt``.
+    """
+    p = _check("pred", pred, ndim=2)
+    g = _check("gt", gt, ndim=2)
+    if isinstance(fps, bool) or not isinstance(fps, int | np.integer) or fps < 2:
+        raise ValueError(f"fps: must be an int >= 2 (frames per block), got {fps!r}")
+    if p.shape[1] != g.shape[1]:
+        raise ValueError(f"pred and gt: features must match (pred {p.shape}, gt {g.shape})")
+    frames = min(len(p), len(g)) // fps * fps
+    if frames == 0:
+        raise ValueError(f"gt: shorter than one second ({len(g)} frames at {fps} fps)")
+    p, g = p[None, :frames], g[None, :frames]
+    use = _varying(p) | _varying(g)
+
+    def safe_npss(a: np.ndarray, b: np.ndarray) -> float:
+        try:
+            return npss(a[..., use], b[..., use])
+        except ValueError:  # no ground-truth power in this block, or no feature moves
+            return float("nan")
+
+    metric_fns: dict[str, Callable[[np.ndarray, np.ndarray], float]] = {
+        "npss": safe_npss,
+        "ps_kl_pred_gt": lambda a, b: ps_kl(a, b, channels=use),
+        "ps_kl_gt_pred": lambda a, b: ps_kl(b, a, channels=use),
+        "ps_entropy_pred": lambda a, b: ps_entropy(a, channels=use),
+        "ps_entropy_gt": lambda a, b: ps_entropy(b, channels=use),
+    }
+    seconds = {name: per_second(fn, p, g, fps) for name, fn in metric_fns.items()}
+    mean = {}
+    for name, values in seconds.items():
+        finite = [v for v in values if math.isfinite(v)]
+        mean[name] = float(np.mean(finite)) if finite else float("nan")
+    return {"seconds": frames // fps, "features": int(use.sum()), "mean": mean,
+            "per_second": seconds}  # fmt: skip

@@ -43,6 +43,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from forecast import kinematics
 from forecast import metrics as fmetrics
 from forecast.errors import UserError
 from forecast.motion import Motion
@@ -796,6 +797,16 @@ class Report:
                 f"  per-second score: first {sc[0]:.1f}, last {sc[-1]:.1f}, min {min(sc):.1f} "
                 f"({len(sc)} s)"
             )
+        if "versus_ground_truth" in d:
+            v = d["versus_ground_truth"]
+            w = v["mean"]
+            lines.append(
+                f"versus ground truth, mean of {v['seconds']} s ({v['features']} moving "
+                f"{v['quantity']}): NPSS {_fmt(w['npss'])}, PS-KL pred->gt "
+                f"{_fmt(w['ps_kl_pred_gt'])} / gt->pred {_fmt(w['ps_kl_gt_pred'])}, PS entropy "
+                f"pred {_fmt(w['ps_entropy_pred'])} / gt {_fmt(w['ps_entropy_gt'])} (per second "
+                "in the JSON report)"
+            )
         return "\n".join(lines)
 
 
@@ -910,7 +921,31 @@ def score(
     }
     if timeline:
         data["timeline"] = _timeline(ev, s, traj.observed, stats)
+    versus = versus_ground_truth(rollout)
+    if versus is not None:
+        data["versus_ground_truth"] = versus
     return Report(data)
+
+
+def versus_ground_truth(rollout: Rollout) -> dict | None:
+    """Spectra of the forecast against the recording's continuation, where the rollout carries
+    one of at least a second: :func:`forecast.metrics.versus_ground_truth` on the joint rotations
+    (the free rotation parameters, radians; joint positions are first fitted to the skeleton).
+    Not part of the naturalness score, which needs no ground truth."""
+    block = int(round(rollout.fps))
+    gt = rollout.ground_truth
+    if gt is None or block < 2 or len(gt) < block:
+        return None
+
+    def rotations(frames: np.ndarray) -> np.ndarray:
+        if rollout.space == "positions":
+            points = frames.reshape(len(frames), -1, 3)
+            frames = kinematics.pack(kinematics.positions_to_lie(points, rollout.skeleton),
+                                     rollout.skeleton)  # fmt: skip
+        return frames[:, kinematics.rotation_channels(rollout.skeleton)]
+
+    out = fmetrics.versus_ground_truth(rotations(rollout.predicted), rotations(gt), block)
+    return {"quantity": "joint rotations (rad)", "block_frames": block, **out}
 
 
 # Reference statistics shipped with the package, so rollouts of the built-in skeletons can be

@@ -652,3 +652,40 @@ def test_shape_errors_raise(rng):
         M.euler_angle_error(np.zeros((0, 5, 9)), np.zeros((0, 5, 9)))
     with pytest.raises(ValueError, match="x: cannot be read"):
         M.power_spectrum([["a"]])
+
+
+def test_versus_ground_truth_npss_by_hand():
+    rng = np.random.default_rng(3)
+    fps, seconds, d = 10, 3, 4
+    t = np.arange(fps * seconds + 7)[:, None] / fps  # a partial fourth second, left out
+    gt = np.sin(2 * np.pi * np.array([0.5, 1.0, 2.0, 3.0]) * t) + 0.1 * rng.standard_normal(
+        (len(t), d)
+    )
+    pred = np.sin(2 * np.pi * np.array([0.7, 1.0, 1.5, 4.0]) * t)
+    out = M.versus_ground_truth(pred, gt, fps)
+    assert out["seconds"] == seconds and out["features"] == d
+    for k in range(seconds):
+        p, g = pred[k * fps : (k + 1) * fps], gt[k * fps : (k + 1) * fps]
+        # NPSS, written out: full-FFT power normalised per feature, L1 of the cumulative spectra,
+        # weighted by the ground truth's total power.
+        pp, gp = np.abs(np.fft.fft(p, axis=0)) ** 2, np.abs(np.fft.fft(g, axis=0)) ** 2
+        emd = np.abs(np.cumsum(pp / pp.sum(0), 0) - np.cumsum(gp / gp.sum(0), 0)).sum(0)
+        expected = np.sum(gp.sum(0) * emd) / gp.sum()
+        assert out["per_second"]["npss"][k] == pytest.approx(expected, rel=1e-12)
+    assert out["mean"]["npss"] == pytest.approx(np.mean(out["per_second"]["npss"]), rel=1e-12)
+    assert out["per_second"]["ps_kl_gt_pred"] == [
+        pytest.approx(
+            M.ps_kl(gt[None, k * fps : (k + 1) * fps], pred[None, k * fps : (k + 1) * fps])
+        )
+        for k in range(seconds)
+    ]
+
+
+def test_versus_ground_truth_rejects_bad_input():
+    x = np.zeros((30, 3))
+    with pytest.raises(ValueError, match="shorter than one second"):
+        M.versus_ground_truth(x[:5], x[:5], 10)
+    with pytest.raises(ValueError, match="features"):
+        M.versus_ground_truth(x, x[:, :2], 10)
+    with pytest.raises(ValueError, match="fps"):
+        M.versus_ground_truth(x, x, 1)

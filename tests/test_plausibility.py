@@ -4,8 +4,8 @@ monotonically and moves the metric that names it the most; reports, CLI and erro
 from __future__ import annotations
 
 import json
+import math
 import os
-import time
 from pathlib import Path
 
 import mujoco
@@ -139,18 +139,35 @@ def test_position_space_forecast_reports_bone_drift(cmu) -> None:
     assert any("twists" in n for n in report.data["notes"])
 
 
-def test_speed_of_a_long_rollout(cmu) -> None:
-    """A loose bound on a shared test machine; the benchmark measures the 0.1 s target."""
-    sk, stats, windows = cmu
-    w = windows[0]
-    pose = poses.Pose(sk, np.resize(w.pose.root, (1300, 3)),
-                      np.resize(w.pose.rotations, (1300, *w.pose.rotations.shape[1:])))  # fmt: skip
-    free = bench._free_from_pose(pose)
-    rollout = Rollout(sk, 60.0, free[:50], free[50:], "long", root=pose.root)
-    pl.score(rollout, stats, spectra=False, timeline=False)
-    t0 = time.perf_counter()
-    pl.score(rollout, stats, spectra=False, timeline=False)
-    assert time.perf_counter() - t0 < 1.0
+def test_ground_truth_spectra_per_second(data_dir: Path) -> None:
+    ref = references.builtin_reference("mouse", data_dir, "train")
+    sk = ref.motions[0].skeleton
+    stats = pl.reference_stats(sk, ref, 25.0)
+    test = references.builtin_reference("mouse", data_dir, "test").motions[0]
+    free = bench._free_from_pose(poses.from_motion(test))[: 50 + 260]
+    obs, future = free[:50], free[50:]
+    frozen = np.repeat(obs[-1:], len(future), axis=0)
+    rollout = Rollout(sk, 25.0, obs, frozen, "frozen", ground_truth=future)
+    v = pl.score(rollout, stats, spectra=False, timeline=False).data["versus_ground_truth"]
+    assert v["seconds"] == 10 and v["block_frames"] == 25 and v["features"] == 6
+    assert all(len(values) == 10 for values in v["per_second"].values())
+    # A frozen forecast has no power but the eps of every bin: its spectra are flat, the entropy
+    # of 13 one-sided bins exactly.
+    assert v["mean"]["ps_entropy_pred"] == pytest.approx(math.log(25 // 2 + 1), rel=1e-9)
+    perfect = Rollout(sk, 25.0, obs, future, "truth", ground_truth=future)
+    w = pl.versus_ground_truth(perfect)
+    assert w["mean"]["npss"] == 0 and w["mean"]["ps_kl_pred_gt"] == pytest.approx(0, abs=1e-12)
+    assert v["mean"]["ps_kl_pred_gt"] > 0.5
+    # The same motion as joint positions (a position-space forecaster) is fitted back to the
+    # same rotations: same figures.
+    as_positions = Rollout(sk, 25.0, perfect.positions("observed").reshape(50, -1),
+                           perfect.positions().reshape(len(future), -1), "xyz",
+                           ground_truth=perfect.positions("ground_truth").reshape(len(future), -1),
+                           space="positions")  # fmt: skip
+    u = pl.versus_ground_truth(as_positions)
+    for name, value in w["mean"].items():
+        assert u["mean"][name] == pytest.approx(value, abs=1e-6), name
+    assert pl.versus_ground_truth(Rollout(sk, 25.0, obs, frozen, "no truth")) is None
 
 
 # ---------------------------------------------------------------------- CLI
