@@ -42,21 +42,6 @@ def hat(omega: np.ndarray | torch.Tensor) -> np.ndarray | torch.Tensor:
     return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
 
 
-def vee(W: np.ndarray | torch.Tensor) -> np.ndarray | torch.Tensor:
-    """Inverse of :func:`hat` (reads the antisymmetric part)."""
-    parts = [
-        0.5 * (W[..., 2, 1] - W[..., 1, 2]),
-        0.5 * (W[..., 0, 2] - W[..., 2, 0]),
-        0.5 * (W[..., 1, 0] - W[..., 0, 1]),
-    ]
-    if isinstance(W, torch.Tensor):
-        return torch.stack(parts, dim=-1)
-    return np.stack(parts, axis=-1)
-
-
-# --------------------------------------------------------------------------- numpy
-
-
 def so3_exp(omega: np.ndarray) -> np.ndarray:
     """Rotation matrices ``(..., 3, 3)`` from rotation vectors ``(..., 3)`` (float64)."""
     omega = np.asarray(omega, dtype=np.float64)

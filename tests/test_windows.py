@@ -35,8 +35,6 @@ def test_sampler_windows_are_consecutive_frames_of_one_sequence():
     assert batch.shape == (64, 20, 1)
     steps = np.diff(batch[..., 0], axis=1)
     assert np.all(steps == 1.0)  # consecutive frames, never across sequences
-    obs, fut = s.sample_split(8, observed=15)
-    assert obs.shape == (8, 15, 1) and fut.shape == (8, 5, 1)
 
 
 def test_sampler_draws_every_window_about_equally():

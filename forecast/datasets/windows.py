@@ -88,11 +88,6 @@ class TrainSampler:
         idx = self.sample_index(batch_size)
         return np.stack([self.arrays[s][t : t + self.window] for s, t in idx])
 
-    def sample_split(self, batch_size: int, observed: int) -> tuple[np.ndarray, np.ndarray]:
-        """The next batch as ``(observed frames, future frames)``."""
-        batch = self.sample(batch_size)
-        return batch[:, :observed], batch[:, observed:]
-
     def state_dict(self) -> dict:
         """JSON-serialisable state: seed, draws so far and the generator's exact state."""
         state = self.rng.bit_generator.state
