@@ -58,10 +58,14 @@ def parse_methods(items: list[str]) -> list[MethodSpec]:
     return specs
 
 
-def load_forecaster(spec: MethodSpec, skeleton: Skeleton, fps: float) -> Forecaster:
+def load_forecaster(
+    spec: MethodSpec, skeleton: Skeleton, fps: float, loaded: Forecaster | None = None
+) -> Forecaster:
+    """The forecaster of `spec` for data of `skeleton` at `fps`; `loaded`: its checkpoint, if
+    already read."""
     if spec.source == "zero_velocity":
         return Forecaster.zero_velocity(skeleton, fps)
-    fc = Forecaster.load(spec.source)
+    fc = loaded or Forecaster.load(spec.source)
     if not spec.label:
         spec.label = fc.method
     if fc.skeleton.parents != skeleton.parents or fc.skeleton.dof != skeleton.dof:
@@ -147,12 +151,16 @@ def run(
     if any(m not in METRICS for m in names):
         raise UserError(f"unknown metric {metric!r}; choose mae, mje or all")
     ds = datasets.get(dataset)
+    specs = parse_methods(methods)
+    # Checkpoints first: a bad one fails before the (possibly long) data loading.
+    loaded = [None if s.source == "zero_velocity" else Forecaster.load(s.source) for s in specs]
     ws = ds.test_windows(data_dir, protocol, observed=observed, progress=progress)
     if not ws.windows:
         raise UserError(f"{ws.describe()}: no test windows available ({'; '.join(ws.missing)})")
     skeleton = ws.windows[0].motion.skeleton
-    specs = parse_methods(methods)
-    forecasters = [load_forecaster(s, skeleton, ws.fps) for s in specs]
+    forecasters = [
+        load_forecaster(s, skeleton, ws.fps, fc) for s, fc in zip(specs, loaded, strict=True)
+    ]
     frames, ms = horizons(ws)
     reports = {
         m: {
