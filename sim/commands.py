@@ -4,7 +4,10 @@ and ``hmrsim score``."""
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
+
+from tqdm import tqdm
 
 from forecast import rollout as rollouts
 from forecast import skeleton as skeletons
@@ -64,24 +67,33 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     s = subparsers.add_parser(
         "score",
-        help="physical plausibility and naturalness of a rollout (0-100)",
+        help="physical plausibility and naturalness of rollouts (0-100)",
         description=(
             "Drive the skeleton's MuJoCo model with a rollout's forecast and score it against "
             "real motion of the same skeleton: joint limits, self-penetration, smoothness, "
             "discontinuity, freezing, bone-length drift, spectrum, and with a root trajectory "
-            "ground contact and root force. Definitions: docs/plausibility.md."
+            "ground contact and root force; with ground truth, also per-second NPSS and "
+            "power-spectrum KL and entropy against it. Definitions: docs/plausibility.md. "
+            "Several rollouts: each report, then a table and the mean score per method."
         ),
+        epilog=(
+            "examples:\n  hmrsim score mouse_hmr.npz --json score.json --plot score.png\n"
+            "  hmrsim score demo_out/*.npz --json scores.json"
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    s.add_argument("rollout", type=Path, help="Rollout file (.npz)")
+    s.add_argument("rollout", type=Path, nargs="+", help="Rollout files (.npz)")
     s.add_argument("--reference", type=Path, default=None,
                    help="real motion to calibrate against: a file (.txt, .bvh, .amc, .npz, or a "
                         "rollout's ground truth) or a data folder (default: the training split "
                         "of the skeleton's dataset in --data-dir)")  # fmt: skip
     s.add_argument("--data-dir", type=Path, default=None,
                    help="real data folder (default $HMRSIM_DATA)")  # fmt: skip
-    s.add_argument("--json", type=Path, default=None, help="write the full report here")
+    s.add_argument("--json", type=Path, default=None,
+                   help="write the full report here (several rollouts: one document with "
+                        "every report and the mean score per skeleton and method)")  # fmt: skip
     s.add_argument("--plot", type=Path, default=None,
-                   help="write the per-second metric timelines (PNG)")  # fmt: skip
+                   help="write the per-second timelines (PNG; one rollout only)")  # fmt: skip
     s.add_argument("--no-spectra", action="store_true",
                    help="skip the spectrum metric (the slowest part)")  # fmt: skip
     s.set_defaults(func=_score)
@@ -120,18 +132,36 @@ def _build_references(args: argparse.Namespace) -> int:
 def _score(args: argparse.Namespace) -> int:
     from sim import plausibility
 
-    rollout = rollouts.load(args.rollout)
-    reference = None
-    if args.reference is not None or args.data_dir is not None:
-        reference = plausibility.resolve_reference(rollout.skeleton, args.reference, args.data_dir)
-    report = plausibility.score(rollout, reference, spectra=not args.no_spectra)
-    print(report.summary())
-    if args.json is not None:
-        report.save(args.json)
-        print(f"report: {args.json}")
-    if args.plot is not None:
-        from sim.plots import plot_timeline
+    if args.plot is not None and len(args.rollout) > 1:
+        raise UserError("--plot draws one rollout's timelines; pass a single rollout with it")
+    # Every file is read (and checked) before any is scored: a bad one fails at once.
+    loaded = [rollouts.load(path) for path in args.rollout]
+    reports = []
+    for rollout in tqdm(loaded, desc="score", unit="rollout", leave=False,
+                        disable=len(loaded) < 2 or not sys.stderr.isatty()):  # fmt: skip
+        reference = None
+        if args.reference is not None or args.data_dir is not None:
+            reference = plausibility.resolve_reference(
+                rollout.skeleton, args.reference, args.data_dir
+            )
+        reports.append(plausibility.score(rollout, reference, spectra=not args.no_spectra))
+    if len(reports) == 1:
+        report = reports[0]
+        print(report.summary())
+        if args.json is not None:
+            report.save(args.json)
+            print(f"report: {args.json}")
+        if args.plot is not None:
+            from sim.plots import plot_timeline
 
-        plot_timeline(report, args.plot)
-        print(f"plot: {args.plot}")
+            plot_timeline(report, args.plot)
+            print(f"plot: {args.plot}")
+        return 0
+    for report in reports:
+        print(report.summary(), end="\n\n")
+    names = [str(path) for path in args.rollout]
+    print(plausibility.summary_table(names, reports))
+    if args.json is not None:
+        rollouts.write_atomic(args.json, plausibility.reports_json(names, reports).encode())
+        print(f"report: {args.json}")
     return 0

@@ -810,6 +810,53 @@ class Report:
         return "\n".join(lines)
 
 
+def mean_scores(reports: list[Report]) -> dict[str, dict[str, float]]:
+    """Mean naturalness per skeleton and method (the rollouts' `method`), in order of appearance."""
+    groups: dict[str, dict[str, list[float]]] = {}
+    for r in reports:
+        groups.setdefault(r.data["skeleton"], {}).setdefault(r.data["method"], []).append(r.score)
+    return {
+        sk: {m: float(np.mean(v)) for m, v in methods.items()} for sk, methods in groups.items()
+    }
+
+
+def summary_table(names: list[str], reports: list[Report]) -> str:
+    """One line per rollout (naturalness, worst second, NPSS against ground truth where there is
+    one), then the mean score per method."""
+    rows = [("rollout", "method", "skeleton", "naturalness", "worst second", "NPSS (mean/s)")]
+    for name, r in zip(names, reports, strict=True):
+        d = r.data
+        worst = d.get("timeline", {}).get("score")
+        npss = d.get("versus_ground_truth", {}).get("mean", {}).get("npss")
+        rows.append((name, d["method"], d["skeleton"], f"{r.score:.1f}",
+                     f"{min(worst):.1f}" if worst else "-", _fmt(npss)))  # fmt: skip
+    widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
+    lines = ["  ".join(c.ljust(w) if i < 3 else c.rjust(w) for i, (c, w) in
+                       enumerate(zip(row, widths, strict=True))) for row in rows]  # fmt: skip
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    lines.append("")
+    for skeleton, methods in mean_scores(reports).items():
+        for method, mean in methods.items():
+            count = sum(
+                (r.data["skeleton"], r.data["method"]) == (skeleton, method) for r in reports
+            )
+            lines.append(
+                f"mean naturalness, {method} on {skeleton}: {mean:.1f} / 100 over {count} "
+                "rollout(s)"
+            )
+    return "\n".join(lines)
+
+
+def reports_json(names: list[str], reports: list[Report]) -> str:
+    """Several rollouts' reports as one JSON document, with the mean score per skeleton and
+    method."""
+    data = {
+        "reports": {name: r.data for name, r in zip(names, reports, strict=True)},
+        "mean_score": mean_scores(reports),
+    }
+    return json.dumps(_clean(data), indent=2, allow_nan=False) + "\n"
+
+
 def _fmt(x) -> str:
     if x is None:
         return "-"

@@ -190,6 +190,42 @@ def test_cli_scores_a_rollout_and_writes_json(cmu, data_dir: Path, tmp_path: Pat
     assert d["definitions_version"] == pl.DEFINITIONS_VERSION and 0 <= d["score"] <= 100
 
 
+def test_cli_scores_several_rollouts(cmu, data_dir: Path, tmp_path: Path, capsys) -> None:
+    _, stats, windows = cmu
+    real = windows[2].rollout()
+    frozen = Rollout(real.skeleton, real.fps, real.observed,
+                     np.repeat(real.observed[-1:], len(real.predicted), axis=0), "frozen",
+                     ground_truth=real.ground_truth)  # fmt: skip
+    paths = [real.save(tmp_path / "real.npz"), frozen.save(tmp_path / "frozen.npz")]
+    out = tmp_path / "scores.json"
+    args = ["score", *map(str, paths), "--data-dir", str(data_dir), "--json", str(out)]
+    assert main(args) == 0
+    printed = capsys.readouterr().out
+    d = json.loads(out.read_text())
+    assert list(d["reports"]) == list(map(str, paths))
+    expected = {m: pl.score(r, stats).score for m, r in (("real", real), ("frozen", frozen))}
+    for method, score in expected.items():
+        assert d["mean_score"]["cmu"][method] == pytest.approx(score, abs=1e-9)
+        assert f"mean naturalness, {method} on cmu: {score:.1f} / 100 over 1" in printed
+    assert expected["frozen"] < expected["real"]
+    # One bad file among several: one error naming it, before any scoring, and no report.
+    out.unlink()
+    bad = tmp_path / "bad.npz"
+    bad.write_text("not an archive")
+    with_bad = [
+        "score",
+        *map(str, paths),
+        str(bad),
+        "--data-dir",
+        str(data_dir),
+        "--json",
+        str(out),
+    ]
+    _one_line_error(with_bad, capsys, "bad.npz")
+    assert not out.exists()
+    _one_line_error([*args, "--plot", str(tmp_path / "p.png")], capsys, "single rollout")
+
+
 def _one_line_error(argv, capsys, match: str) -> None:
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
