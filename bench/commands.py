@@ -21,7 +21,7 @@ def _handle(args: argparse.Namespace) -> int:
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "bench",
-        help="run a benchmark (speed, plausibility, render)",
+        help="run a benchmark (" + ", ".join(BENCHMARKS) + ")",
         description="Benchmarks; figures are for the machine they run on. "
         + "; ".join(f"{k}: {v[1]}" for k, v in BENCHMARKS.items()),
         epilog="examples:\n  hmrsim bench speed --quick\n  hmrsim bench speed --json "

@@ -272,7 +272,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--methods", nargs="+", required=True, metavar="METHOD",
         help="zero_velocity, NAME=RUN_DIR, or a run folder / shipped checkpoint name",
     )  # fmt: skip
-    p.add_argument("--metric", default="mae", choices=[*METRICS, "all"])
+    p.add_argument("--metric", default="mae", choices=[*METRICS, "all"],
+                   help="angle error, joint error or both (default mae)")  # fmt: skip
     p.add_argument("--observed", type=int, default=50, help="observed frames (default 50)")
     p.add_argument("--json", help="write the results as JSON")
     p.add_argument("--markdown", help="write the tables as Markdown")

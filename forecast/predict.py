@@ -117,7 +117,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "fish, mouse)",
     )
     p.add_argument("--data-dir", help="the dataset's folder (when --input is a dataset)")
-    p.add_argument("--split", default="test", choices=["train", "test"])
+    p.add_argument("--split", default="test", choices=["train", "test"],
+                   help="which split of the dataset (default test)")  # fmt: skip
     p.add_argument("--sequence", help="which sequence of the dataset (name or index)")
     p.add_argument("--start", type=int, help="first forecast frame (default: after 50 observed)")
     p.add_argument("--seconds", type=float, default=50.0, help="forecast length (default 50)")

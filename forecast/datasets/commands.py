@@ -279,7 +279,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("-o", "--output", required=True, metavar="OUT.npz")
     p.add_argument("--dataset", help="loader for IN (default: from the file suffix)")
     p.add_argument("--data-dir", help="the dataset's folder (when IN is a dataset name)")
-    p.add_argument("--split", choices=("train", "test", "all"), default="all")
+    p.add_argument("--split", choices=("train", "test", "all"), default="all",
+                   help="which split of a dataset to convert (default all)")  # fmt: skip
     p.add_argument("--scale", type=float, default=1.0, help="BVH length scale (e.g. 56.444)")
     p.add_argument("--units", default="", help="BVH: the unit lengths are in after --scale")
     p.add_argument("--sequence", help="keep only the sequence of this name")
