@@ -31,10 +31,10 @@ of a model's mathematics can train faster than `train_gflop_per_iter / peak_gemm
 per iteration on this CPU. `speedup_bounds()` compares that floor with res_gru's measured times,
 which says whether the paper's GPU ratios can be reached here at all.
 
-Quick mode keeps every size and cuts repetitions (1 warm-up and 2 timed training iterations, 1 + 2
+Quick mode keeps every size and cuts repetitions (1 warm-up and 1 timed training iteration, 1 + 1
 calls per throughput figure) and times a 250-frame rollout instead of 1,250 frames, extrapolating
 linearly through the 10-frame forecast time (a rollout costs one encoding plus a constant cost per
-frame), so its figures are noisier, not different in kind. It takes about 1.5-2 minutes on 2 idle
+frame), so its figures are noisier, not different in kind. It takes about 1.5 minutes on 2 idle
 cores (much longer on a busy machine: the table then carries a warning with the load average).
 On a shared machine `--threads 1` gives steadier figures: an OpenMP thread waiting for a descheduled
 sibling can slow multi-threaded kernels down several-fold.
@@ -124,10 +124,10 @@ class Spec:
 FULL = Spec()
 QUICK = Spec(
     train_warmup=1,
-    train_min_iters=2,
+    train_min_iters=1,
     train_min_seconds=0.0,
     infer_warmup=1,
-    infer_min_calls=2,
+    infer_min_calls=1,
     infer_min_seconds=0.0,
     rollout_calls=1,
     rollout_measure_frames=250,
