@@ -44,6 +44,7 @@ from forecast.skeleton import Skeleton
 from sim import mjcf, poses
 from sim import plausibility as pl
 from sim import reference as references
+from sim.report import json_safe
 
 CORRUPTIONS = {
     "freezing": ("cmu", (0.4, 0.6, 0.8, 1.0), "fraction of the forecast frozen", "freezing"),
@@ -455,7 +456,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     print(format_table(result))
     if args.json:
-        write_atomic(args.json, (json.dumps(pl._clean(result), indent=2) + "\n").encode())
+        write_atomic(args.json, (json.dumps(json_safe(result), indent=2) + "\n").encode())
     return 0
 
 

@@ -131,6 +131,7 @@ def _build_references(args: argparse.Namespace) -> int:
 
 def _score(args: argparse.Namespace) -> int:
     from sim import plausibility
+    from sim import report as report_io
 
     if args.plot is not None and len(args.rollout) > 1:
         raise UserError("--plot draws one rollout's timelines; pass a single rollout with it")
@@ -160,8 +161,8 @@ def _score(args: argparse.Namespace) -> int:
     for report in reports:
         print(report.summary(), end="\n\n")
     names = [str(path) for path in args.rollout]
-    print(plausibility.summary_table(names, reports))
+    print(report_io.summary_table(names, reports))
     if args.json is not None:
-        rollouts.write_atomic(args.json, plausibility.reports_json(names, reports).encode())
+        rollouts.write_atomic(args.json, report_io.reports_json(names, reports).encode())
         print(f"report: {args.json}")
     return 0

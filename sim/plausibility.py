@@ -51,6 +51,7 @@ from forecast.rollout import Rollout, write_atomic
 from forecast.skeleton import Skeleton
 from sim import drive, mjcf
 from sim import reference as references
+from sim.report import Report
 
 DEFINITIONS_VERSION = "hmrsim-plausibility-1"
 
@@ -713,7 +714,7 @@ def score_terms(
     for term, (key, *_rest) in TERMS.items():
         if term not in values or values[term].get(key) is None:
             continue
-        terms[term] = term_factor(term, values[term][key], stats, per_second)
+        terms[term] = {"input": key, **term_factor(term, values[term][key], stats, per_second)}
         total *= terms[term]["factor"]
     return 100.0 * total, terms
 
@@ -757,123 +758,6 @@ def _timeline(ev: Evaluation, s: Series, obs: int, stats: ReferenceStats) -> dic
     # What real motion reaches in one second (95th percentile): the band plots draw.
     out["ok"] = {t: stats.ok(t, per_second=True) for t in terms}
     return out
-
-
-@dataclass
-class Report:
-    """A rollout's plausibility: metric values, score terms, timeline, as JSON-ready data."""
-
-    data: dict
-
-    @property
-    def score(self) -> float:
-        return float(self.data["score"])
-
-    def to_json(self) -> str:
-        return json.dumps(_clean(self.data), indent=2, allow_nan=False) + "\n"
-
-    def save(self, path: str | Path) -> Path:
-        return write_atomic(path, self.to_json().encode())
-
-    def summary(self) -> str:
-        d = self.data
-        lines = [
-            f"{d['method']} on {d['skeleton']}: naturalness {d['score']:.1f} / 100 "
-            f"({d['frames']['predicted']} predicted frames at {d['fps']:g} fps, "
-            f"{d['space']} space; definitions {d['definitions_version']})",
-            f"reference: {d['reference']['source']} ({d['reference']['frames']} frames)",
-        ]
-        for term, t in d["terms"].items():
-            key = TERMS[term][0]
-            lines.append(
-                f"  {term:<19} {key:<17} {_fmt(t['value']):>10}  ok <= {_fmt(t['ok']):>9}"
-                f"  factor {t['factor']:.3f}"
-            )
-        for note in d["notes"]:
-            lines.append(f"  note: {note}")
-        if d.get("timeline", {}).get("score"):
-            sc = d["timeline"]["score"]
-            lines.append(
-                f"  per-second score: first {sc[0]:.1f}, last {sc[-1]:.1f}, min {min(sc):.1f} "
-                f"({len(sc)} s)"
-            )
-        if "versus_ground_truth" in d:
-            v = d["versus_ground_truth"]
-            w = v["mean"]
-            lines.append(
-                f"versus ground truth, mean of {v['seconds']} s ({v['features']} moving "
-                f"{v['quantity']}): NPSS {_fmt(w['npss'])}, PS-KL pred->gt "
-                f"{_fmt(w['ps_kl_pred_gt'])} / gt->pred {_fmt(w['ps_kl_gt_pred'])}, PS entropy "
-                f"pred {_fmt(w['ps_entropy_pred'])} / gt {_fmt(w['ps_entropy_gt'])} (per second "
-                "in the JSON report)"
-            )
-        return "\n".join(lines)
-
-
-def mean_scores(reports: list[Report]) -> dict[str, dict[str, float]]:
-    """Mean naturalness per skeleton and method (the rollouts' `method`), in order of appearance."""
-    groups: dict[str, dict[str, list[float]]] = {}
-    for r in reports:
-        groups.setdefault(r.data["skeleton"], {}).setdefault(r.data["method"], []).append(r.score)
-    return {
-        sk: {m: float(np.mean(v)) for m, v in methods.items()} for sk, methods in groups.items()
-    }
-
-
-def summary_table(names: list[str], reports: list[Report]) -> str:
-    """One line per rollout (naturalness, worst second, NPSS against ground truth where there is
-    one), then the mean score per method."""
-    rows = [("rollout", "method", "skeleton", "naturalness", "worst second", "NPSS (mean/s)")]
-    for name, r in zip(names, reports, strict=True):
-        d = r.data
-        worst = d.get("timeline", {}).get("score")
-        npss = d.get("versus_ground_truth", {}).get("mean", {}).get("npss")
-        rows.append((name, d["method"], d["skeleton"], f"{r.score:.1f}",
-                     f"{min(worst):.1f}" if worst else "-", _fmt(npss)))  # fmt: skip
-    widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
-    lines = ["  ".join(c.ljust(w) if i < 3 else c.rjust(w) for i, (c, w) in
-                       enumerate(zip(row, widths, strict=True))) for row in rows]  # fmt: skip
-    lines.insert(1, "  ".join("-" * w for w in widths))
-    lines.append("")
-    for skeleton, methods in mean_scores(reports).items():
-        for method, mean in methods.items():
-            count = sum(
-                (r.data["skeleton"], r.data["method"]) == (skeleton, method) for r in reports
-            )
-            lines.append(
-                f"mean naturalness, {method} on {skeleton}: {mean:.1f} / 100 over {count} "
-                "rollout(s)"
-            )
-    return "\n".join(lines)
-
-
-def reports_json(names: list[str], reports: list[Report]) -> str:
-    """Several rollouts' reports as one JSON document, with the mean score per skeleton and
-    method."""
-    data = {
-        "reports": {name: r.data for name, r in zip(names, reports, strict=True)},
-        "mean_score": mean_scores(reports),
-    }
-    return json.dumps(_clean(data), indent=2, allow_nan=False) + "\n"
-
-
-def _fmt(x) -> str:
-    if x is None:
-        return "-"
-    return f"{x:.4g}"
-
-
-def _clean(x):
-    """JSON-safe: NaN and inf become None, numpy scalars become floats."""
-    if isinstance(x, dict):
-        return {k: _clean(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_clean(v) for v in x]
-    if isinstance(x, np.generic):
-        x = x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
 
 
 def resolve_reference(

@@ -8,7 +8,7 @@ from pathlib import Path
 from matplotlib.figure import Figure
 
 from forecast.rollout import write_atomic
-from sim.plausibility import Report
+from sim.report import Report
 
 
 def plot_timeline(report: Report, path: str | Path) -> Path:
