@@ -70,6 +70,12 @@ def main(argv: list[str] | None = None) -> int:
         # The reader went away (e.g. `| head`): stop quietly, as command-line tools do.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 141
+    except OSError as exc:
+        # A path the system refuses (no such folder, not writable, a folder where a file should
+        # go): the user's input. A rename names the destination second.
+        where = exc.filename2 if exc.filename2 is not None else exc.filename
+        print(f"hmrsim: error: {where}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
     return int(result or 0)
 
 

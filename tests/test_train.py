@@ -198,3 +198,18 @@ def test_predict_reads_a_txt_recording_with_its_dataset_named(data_dir, tmp_path
                  "--seconds", "1", "-o", str(out)]) == 0  # fmt: skip
     rollout = rollout_io.load(out)
     assert rollout.skeleton.name == "cmu" and len(rollout.predicted) == 60
+
+
+def test_an_output_path_the_system_refuses_is_one_clear_error(tmp_path, capsys):
+    from forecast.shipped import data_path
+
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    source = str(data_path("mouse_s2.npz"))
+    for out in (blocker / "r.npz", tmp_path):  # a file where a folder should be; a folder
+        assert main(["predict", "--model", "zero_velocity", "--input", source,
+                     "--seconds", "1", "-o", str(out)]) == 2  # fmt: skip
+        err = capsys.readouterr().err.strip()
+        assert err.count("\n") == 0 and err.startswith("hmrsim: error:"), err
+    assert str(tmp_path) in err and "directory" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file"]  # no temporary left behind
