@@ -54,7 +54,6 @@ import platform
 import resource
 import statistics
 import sys
-import tempfile
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -538,23 +537,6 @@ def _bound_notes(result: dict[str, Any]) -> list[str]:
     return lines
 
 
-def _write_json_atomic(path: str, payload: dict[str, Any]) -> None:
-    directory = os.path.dirname(os.path.abspath(path))
-    os.makedirs(directory, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".speed-", suffix=".json.tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(payload, fh, indent=2, sort_keys=False)
-            fh.write("\n")
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
     """Arguments of the speed benchmark (reusable as a CLI sub-command's parser)."""
     parser = parser or argparse.ArgumentParser(
@@ -585,7 +567,9 @@ def run_cli(args: argparse.Namespace) -> int:
     result = run(quick=args.quick, models=models, threads=args.threads, progress=True)
     print(format_table(result))
     if args.json:
-        _write_json_atomic(args.json, result)
+        from forecast.rollout import write_atomic  # here: it imports torch, the parent needs none
+
+        write_atomic(args.json, (json.dumps(result, indent=2) + "\n").encode())
         print(f"wrote {args.json}")
     return 0
 

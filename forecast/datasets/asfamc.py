@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from forecast.datasets.base import read_lines
 from forecast.errors import DataError, UserError
 from forecast.motion import Motion
 from forecast.skeleton import Skeleton
@@ -83,17 +84,8 @@ class ASF:
 
 
 def _lines(path: Path) -> list[tuple[int, str]]:
-    if not path.is_file():
-        raise DataError(f"{path}: no such file")
-    try:
-        text = path.read_text()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise DataError(f"{path}: cannot read ({exc})") from None
-    out = []
-    for i, ln in enumerate(text.splitlines()):
-        ln = ln.strip()
-        if ln and not ln.startswith("#"):
-            out.append((i + 1, ln))
+    """The numbered content lines, comments (``#``) left out; none at all is an error."""
+    out = [(i, ln) for i, ln in read_lines(path) if not ln.startswith("#")]
     if not out:
         raise DataError(f"{path}: empty file")
     return out
