@@ -5,7 +5,7 @@
   <!-- Reference motion: cmu train split, 16906 frames (basketball_1.txt, basketball_2.txt, basketball_3.txt, ...). -->
   <compiler angle="radian" autolimits="true"/>
   <!-- Gravity along -up, in skeleton units per s^2 (1 unit = 0.000806343 m). -->
-  <option gravity="0 -12166.04067748565 0"/>
+  <option gravity="0 -12166.0407 0"/>
   <visual>
     <global offwidth="1280" offheight="720"/>
     <quality shadowsize="4096"/>
@@ -37,40 +37,40 @@
     </default>
   </default>
   <worldbody>
-    <light name="top" directional="true" diffuse=".6 .6 .6" pos="0 11590.549583 0" dir="0 -1 0"/>
-    <light name="fill" directional="true" diffuse=".3 .3 .3" pos="-5183.451353 10366.902706 0" dir="0.447213595 -0.894427191 0" castshadow="false"/>
+    <light name="top" directional="true" diffuse=".6 .6 .6" pos="0 11590.54958 0" dir="0 -1 0"/>
+    <light name="fill" directional="true" diffuse=".3 .3 .3" pos="-5183.45135 10366.90271 0" dir="0.4472136 -0.89442719 0" castshadow="false"/>
     <!-- Floor: under the reference motion's lowest body points (5th percentile). -->
-    <geom name="floor" type="plane" size="2.898e+04 2.898e+04 289.8" pos="0 -100.998184 0" zaxis="0 1 0" material="grid"/>
+    <geom name="floor" type="plane" size="2.898e+04 2.898e+04 289.8" pos="0 -100.99818 0" zaxis="0 1 0" material="grid"/>
     <body name="root" childclass="body">
       <freejoint name="root"/>
-      <camera name="track" mode="trackcom" pos="0 724.409349 7244.093489" xyaxes="1 0 0 0 0.984807753 -0.173648178"/>
+      <camera name="track" mode="trackcom" pos="0 724.40935 7244.09349" xyaxes="1 0 0 0 0.98480775 -0.17364818"/>
       <inertial pos="0 0 0" mass="0.001" diaginertia="0.3359 0.3359 0.3359"/>
-      <body name="lhipjoint" pos="0 0 0" quat="0.9098456328657406 0 -0.135872734596496 -0.3920708154765032">
-        <geom name="lhipjoint__lfemur" class="pelvis" type="sphere" pos="88.44192468960917 0 0"/>
-        <body name="lfemur" pos="176.88384937921833 0 0">
+      <body name="lhipjoint" pos="0 0 0" quat="0.90984563 0 -0.13587273 -0.39207082">
+        <geom name="lhipjoint__lfemur" class="pelvis" type="sphere" pos="88.44192 0 0"/>
+        <body name="lfemur" pos="176.88385 0 0">
           <!-- x -160 .. 32.97 (euler_xyz): CMU ASF (lfemur), upper end widened to the data -->
           <!-- y -70 .. 70 (euler_xyz): CMU ASF (lfemur) -->
           <!-- z -60 .. 70 (euler_xyz): CMU ASF (lfemur) -->
           <joint name="lfemur"/>
-          <geom name="lfemur__ltibia" class="thigh" fromto="80.41992255125282 0 0 451.140178684948 0 0"/>
-          <body name="ltibia" pos="531.5601012362008 0 0">
+          <geom name="lfemur__ltibia" class="thigh" fromto="80.41992 0 0 451.14018 0 0"/>
+          <body name="ltibia" pos="531.5601 0 0">
             <!-- x -13.75 .. 170 (euler_xyz): CMU ASF (ltibia), lower end widened to the data -->
             <!-- y -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
             <!-- z -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
             <joint name="ltibia"/>
-            <geom name="ltibia__lfoot" class="shin" fromto="50.26245159453302 0 0 459.83948226970944 0 0"/>
-            <body name="lfoot" pos="510.1019338642425 0 0">
+            <geom name="ltibia__lfoot" class="shin" fromto="50.26245 0 0 459.83948 0 0"/>
+            <body name="lfoot" pos="510.10193 0 0">
               <!-- x -45 .. 90 (euler_xyz): CMU ASF (lfoot) -->
               <!-- y -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
               <!-- z -70 .. 33.96 (euler_xyz): CMU ASF (lfoot), upper end widened to the data -->
               <joint name="lfoot"/>
-              <geom name="lfoot__ltoes" class="foot" fromto="35.183716116173116 0 0 120.34229534097832 0 0"/>
-              <body name="ltoes" pos="155.52601145715144 0 0">
+              <geom name="lfoot__ltoes" class="foot" fromto="35.18372 0 0 120.3423 0 0"/>
+              <body name="ltoes" pos="155.52601 0 0">
                 <!-- x -90 .. 49.52 (euler_xyz): CMU ASF (ltoes), upper end widened to the data -->
                 <!-- y -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
                 <!-- z -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
                 <joint name="ltoes"/>
-                <geom name="ltoes__ltoes_end" class="toe" fromto="22.11547870159453 0 0 55.75882129840547 0 0"/>
+                <geom name="ltoes__ltoes_end" class="toe" fromto="22.11548 0 0 55.75882 0 0"/>
                 <body name="ltoes_end" pos="77.8743 0 0">
                 </body>
               </body>
@@ -78,33 +78,33 @@
           </body>
         </body>
       </body>
-      <body name="rhipjoint" pos="0 0 0" quat="0.4212702024709123 0 -0.29696812713406023 -0.8569371902167656">
-        <geom name="rhipjoint__rfemur" class="pelvis" type="sphere" pos="87.39381206641578 0 0"/>
-        <body name="rfemur" pos="174.78762413283155 0 0">
+      <body name="rhipjoint" pos="0 0 0" quat="0.4212702 0 -0.29696813 -0.85693719">
+        <geom name="rhipjoint__rfemur" class="pelvis" type="sphere" pos="87.39381 0 0"/>
+        <body name="rfemur" pos="174.78762 0 0">
           <!-- x -160 .. 37.26 (euler_xyz): CMU ASF (rfemur), upper end widened to the data -->
           <!-- y -70 .. 70 (euler_xyz): CMU ASF (rfemur) -->
           <!-- z -70 .. 60 (euler_xyz): CMU ASF (rfemur) -->
           <joint name="rfemur"/>
-          <geom name="rfemur__rtibia" class="thigh" fromto="80.41992255125282 0 0 450.6939732951747 0 0"/>
-          <body name="rtibia" pos="531.1138958464276 0 0">
+          <geom name="rfemur__rtibia" class="thigh" fromto="80.41992 0 0 450.69397 0 0"/>
+          <body name="rtibia" pos="531.1139 0 0">
             <!-- x -13.94 .. 170 (euler_xyz): CMU ASF (rtibia), lower end widened to the data -->
             <!-- y -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
             <!-- z -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
             <joint name="rtibia"/>
-            <geom name="rtibia__rfoot" class="shin" fromto="50.26245159453302 0 0 454.8140647455558 0 0"/>
-            <body name="rfoot" pos="505.0765163400888 0 0">
+            <geom name="rtibia__rfoot" class="shin" fromto="50.26245 0 0 454.81406 0 0"/>
+            <body name="rfoot" pos="505.07652 0 0">
               <!-- x -45.48 .. 90 (euler_xyz): CMU ASF (rfoot), lower end widened to the data -->
               <!-- y -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
               <!-- z -44.32 .. 70 (euler_xyz): CMU ASF (rfoot), lower end widened to the data -->
               <joint name="rfoot"/>
-              <geom name="rfoot__rtoes" class="foot" fromto="35.183716116173116 0 0 121.43114734307841 0 0"/>
-              <body name="rtoes" pos="156.61486345925152 0 0">
+              <geom name="rfoot__rtoes" class="foot" fromto="35.18372 0 0 121.43115 0 0"/>
+              <body name="rtoes" pos="156.61486 0 0">
                 <!-- x -90 .. 60.04 (euler_xyz): CMU ASF (rtoes), upper end widened to the data -->
                 <!-- y -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
                 <!-- z -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
                 <joint name="rtoes"/>
-                <geom name="rtoes__rtoes_end" class="toe" fromto="22.11547870159453 0 0 55.98282129840548 0 0"/>
-                <body name="rtoes_end" pos="78.09830000000001 0 0">
+                <geom name="rtoes__rtoes_end" class="toe" fromto="22.11548 0 0 55.98282 0 0"/>
+                <body name="rtoes_end" pos="78.0983 0 0">
                 </body>
               </body>
             </body>
@@ -116,14 +116,14 @@
         <!-- y -30 .. 30 (euler_xyz): CMU ASF (lowerback) -->
         <!-- z -30 .. 30 (euler_xyz): CMU ASF (lowerback) -->
         <joint name="lowerback"/>
-        <geom name="lowerback__upperback" class="trunk" type="sphere" pos="72.0802006740582 0 0"/>
-        <body name="upperback" pos="144.1604013481164 0 0">
+        <geom name="lowerback__upperback" class="trunk" type="sphere" pos="72.0802 0 0"/>
+        <body name="upperback" pos="144.1604 0 0">
           <!-- x -20 .. 45 (euler_xyz): CMU ASF (upperback) -->
           <!-- y -30 .. 30 (euler_xyz): CMU ASF (upperback) -->
           <!-- z -30 .. 30 (euler_xyz): CMU ASF (upperback) -->
           <joint name="upperback"/>
-          <geom name="upperback__thorax" class="trunk" type="sphere" pos="72.28319680468621 0 0"/>
-          <body name="thorax" pos="144.56639360937243 0 0">
+          <geom name="upperback__thorax" class="trunk" type="sphere" pos="72.2832 0 0"/>
+          <body name="thorax" pos="144.56639 0 0">
             <!-- x -20 .. 45 (euler_xyz): CMU ASF (thorax) -->
             <!-- y -30 .. 30 (euler_xyz): CMU ASF (thorax) -->
             <!-- z -30 .. 30 (euler_xyz): CMU ASF (thorax) -->
@@ -134,38 +134,38 @@
               <!-- y -30 .. 30 (euler_xyz): CMU ASF (lowerneck) -->
               <!-- z -30.96 .. 30 (euler_xyz): CMU ASF (lowerneck), lower end widened to the data -->
               <joint name="lowerneck"/>
-              <geom name="lowerneck__upperneck" class="neck" type="sphere" pos="55.09903490048623 0 0"/>
-              <body name="upperneck" pos="110.19806980097246 0 0">
+              <geom name="lowerneck__upperneck" class="neck" type="sphere" pos="55.09903 0 0"/>
+              <body name="upperneck" pos="110.19807 0 0">
                 <!-- x -31.37 .. 53.07 (euler_xyz): CMU ASF (upperneck), lower and upper end widened to the data -->
                 <!-- y -36.25 .. 30 (euler_xyz): CMU ASF (upperneck), lower end widened to the data -->
                 <!-- z -30 .. 38.01 (euler_xyz): CMU ASF (upperneck), upper end widened to the data -->
                 <joint name="upperneck"/>
-                <geom name="upperneck__head" class="neck" type="sphere" pos="54.73967747763043 0 0"/>
-                <body name="head" pos="109.47935495526086 0 0">
+                <geom name="upperneck__head" class="neck" type="sphere" pos="54.73968 0 0"/>
+                <body name="head" pos="109.47935 0 0">
                   <!-- x -20 .. 45 (euler_xyz): CMU ASF (head) -->
                   <!-- y -30 .. 30 (euler_xyz): CMU ASF (head) -->
                   <!-- z -30 .. 30 (euler_xyz): CMU ASF (head) -->
                   <joint name="head"/>
-                  <geom name="head__head_end" class="head" type="sphere" pos="56.92766606953951 0 0"/>
-                  <body name="head_end" pos="113.85533213907902 0 0">
+                  <geom name="head__head_end" class="head" type="sphere" pos="56.92767 0 0"/>
+                  <body name="head_end" pos="113.85533 0 0">
                   </body>
                 </body>
               </body>
             </body>
-            <body name="lclavicle" pos="0 0 0" quat="0.7915638758428973 0 -0.016241009200182187 -0.6108705755565">
-              <geom name="lclavicle__lhumerus" class="shoulder" fromto="50.26245159453302 0 0 205.92354861299202 0 0"/>
-              <body name="lhumerus" pos="256.186000207525 0 0">
+            <body name="lclavicle" pos="0 0 0" quat="0.79156388 0 -0.01624101 -0.61087058">
+              <geom name="lclavicle__lhumerus" class="shoulder" fromto="50.26245 0 0 205.92355 0 0"/>
+              <body name="lhumerus" pos="256.186 0 0">
                 <!-- x -104.3 .. 136.1 (euler_xyz): CMU ASF (lhumerus), lower and upper end widened to the data -->
                 <!-- y -111.5 .. 90 (euler_xyz): CMU ASF (lhumerus), lower end widened to the data -->
                 <!-- z -90 .. 129.6 (euler_xyz): CMU ASF (lhumerus), upper end widened to the data -->
                 <joint name="lhumerus"/>
-                <geom name="lhumerus__lradius" class="upper_arm" fromto="50.26245159453302 0 0 290.296648405467 0 0"/>
+                <geom name="lhumerus__lradius" class="upper_arm" fromto="50.26245 0 0 290.29665 0 0"/>
                 <body name="lradius" pos="340.5591 0 0">
                   <!-- x -13.15 .. 170 (euler_xyz): CMU ASF (lradius), lower end widened to the data -->
                   <!-- y -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
                   <!-- z -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
                   <joint name="lradius"/>
-                  <geom name="lradius__lwrist" class="forearm" fromto="37.194214179954436 0 0 197.69358582004557 0 0"/>
+                  <geom name="lradius__lwrist" class="forearm" fromto="37.19421 0 0 197.69359 0 0"/>
                   <body name="lwrist" pos="234.8878 0 0">
                     <!-- x -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
                     <!-- y -180 .. 125.9 (euler_xyz): CMU ASF (lwrist), upper end widened to the data -->
@@ -183,7 +183,7 @@
                         <!-- y -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
                         <!-- z -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
                         <joint name="lfingers"/>
-                        <geom name="lfingers__lfingers_end" class="finger" fromto="10.052490318906603 0 0 27.261709681093397 0 0"/>
+                        <geom name="lfingers__lfingers_end" class="finger" fromto="10.05249 0 0 27.26171 0 0"/>
                         <body name="lfingers_end" pos="37.3142 0 0">
                         </body>
                       </body>
@@ -193,28 +193,28 @@
                       <!-- y -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
                       <!-- z -126.9 .. 109.1 (euler_xyz): CMU ASF (lthumb), lower and upper end widened to the data -->
                       <joint name="lthumb"/>
-                      <geom name="lthumb__lthumb_end" class="thumb" fromto="10.052490318906603 0 0 43.52357627803573 0 0"/>
-                      <body name="lthumb_end" pos="53.57606659694233 0 0">
+                      <geom name="lthumb__lthumb_end" class="thumb" fromto="10.05249 0 0 43.52358 0 0"/>
+                      <body name="lthumb_end" pos="53.57607 0 0">
                       </body>
                     </body>
                   </body>
                 </body>
               </body>
             </body>
-            <body name="rclavicle" pos="0 0 0" quat="0.7775350723202692 0 0.09705253937056552 0.6213050908479976">
-              <geom name="rclavicle__rhumerus" class="shoulder" fromto="50.26245159453302 0 0 201.3486809911298 0 0"/>
-              <body name="rhumerus" pos="251.61113258566283 0 0">
+            <body name="rclavicle" pos="0 0 0" quat="0.77753507 0 0.09705254 0.62130509">
+              <geom name="rclavicle__rhumerus" class="shoulder" fromto="50.26245 0 0 201.34868 0 0"/>
+              <body name="rhumerus" pos="251.61113 0 0">
                 <!-- x -103.2 .. 107.9 (euler_xyz): CMU ASF (rhumerus), lower and upper end widened to the data -->
                 <!-- y -90 .. 92.38 (euler_xyz): CMU ASF (rhumerus), upper end widened to the data -->
                 <!-- z -131.7 .. 90 (euler_xyz): CMU ASF (rhumerus), lower end widened to the data -->
                 <joint name="rhumerus"/>
-                <geom name="rhumerus__rradius" class="upper_arm" fromto="50.26245159453302 0 0 301.591848405467 0 0"/>
-                <body name="rradius" pos="351.85429999999997 0 0">
+                <geom name="rhumerus__rradius" class="upper_arm" fromto="50.26245 0 0 301.59185 0 0"/>
+                <body name="rradius" pos="351.8543 0 0">
                   <!-- x -13.37 .. 170 (euler_xyz): CMU ASF (rradius), lower end widened to the data -->
                   <!-- y -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
                   <!-- z -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
                   <joint name="rradius"/>
-                  <geom name="rradius__rwrist" class="forearm" fromto="37.194214179954436 0 0 198.30748582004557 0 0"/>
+                  <geom name="rradius__rwrist" class="forearm" fromto="37.19421 0 0 198.30749 0 0"/>
                   <body name="rwrist" pos="235.5017 0 0">
                     <!-- x -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
                     <!-- y -180 .. 75.98 (euler_xyz): CMU ASF (rwrist), upper end widened to the data -->
@@ -226,13 +226,13 @@
                       <!-- y -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
                       <!-- z -70.08 .. 60.44 (euler_xyz): CMU ASF (rhand), lower and upper end widened to the data -->
                       <joint name="rhand"/>
-                      <geom name="rhand__rfingers" class="hand" fromto="25.13122579726651 0 0 25.99747420273349 0 0"/>
+                      <geom name="rhand__rfingers" class="hand" fromto="25.13123 0 0 25.99747 0 0"/>
                       <body name="rfingers" pos="51.1287 0 0">
                         <!-- x -5 .. 90 (euler_xyz): CMU ASF (rfingers), lower end widened to the data -->
                         <!-- y -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
                         <!-- z -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
                         <joint name="rfingers"/>
-                        <geom name="rfingers__rfingers_end" class="finger" fromto="10.052490318906603 0 0 31.168409681093397 0 0"/>
+                        <geom name="rfingers__rfingers_end" class="finger" fromto="10.05249 0 0 31.16841 0 0"/>
                         <body name="rfingers_end" pos="41.2209 0 0">
                         </body>
                       </body>
@@ -242,8 +242,8 @@
                       <!-- y -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
                       <!-- z -98.41 .. 45 (euler_xyz): CMU ASF (rthumb), lower end widened to the data -->
                       <joint name="rthumb"/>
-                      <geom name="rthumb__rthumb_end" class="thumb" fromto="10.052490318906603 0 0 49.13263010911989 0 0"/>
-                      <body name="rthumb_end" pos="59.185120428026494 0 0">
+                      <geom name="rthumb__rthumb_end" class="thumb" fromto="10.05249 0 0 49.13263 0 0"/>
+                      <body name="rthumb_end" pos="59.18512 0 0">
                       </body>
                     </body>
                   </body>
@@ -265,93 +265,93 @@
     <exclude body1="rhand" body2="rthumb"/>
   </contact>
   <keyframe>
-    <key name="neutral" qpos="0 1068.5475 0 1 0 0 0 0.97330954 0 0.094872833 -0.20896813 1 0 5.2433673e-08 3.2426448e-07 0.79350359 1.0493554e-16 -0.60076215 0.097143706 0.99141261 -1.4435431e-17 -0.12909413 0.020874399 0.97444505 0 0.20149715 0.099276049 1 1.3877788e-17 5.2982579e-08 9.5927879e-08 0.80649889 1.0324469e-16 -0.51754294 0.28584759 0.98834754 3.5103512e-18 -0.13324186 0.073591758 0.71046535 0 0.048224499 0.7020779 0.99979833 0 -0.019748127 0.0036477162 1 0 8.6736174e-19 5.2041704e-18 0.99808177 3.4761149e-18 -0.061751899 0.0044128923 0.99679401 -1.0441817e-17 0.078755724 -0.014115298 0.99985058 3.4699654e-18 -0.015305935 0.0080341213 0.99192392 4.3721183e-19 -0.024336048 -0.12447772 1 0 4.5547258e-20 1.3493995e-17 1 0 1.5816969e-20 4.6859925e-18 1 0 2.4232841e-20 7.1793091e-18 1 0 4.5542778e-20 1.3492668e-17 0.92387953 -1.173532e-18 -0.38268125 0.0012916917 0.99327085 6.9859031e-18 -0.026486891 0.11274515 1 0 2.1963729e-18 1.2446063e-17 1 0 4.3063969e-18 2.4402818e-17 1 0 8.5703634e-18 4.8565198e-17 1 0 1.7119603e-17 9.7010695e-17 0.92387953 3.0042419e-17 -0.37686031 0.066505027"/>
+    <key name="neutral" qpos="0 1068.54753 0 1 0 0 0 0.97330954 0 0.09487283 -0.20896813 1 0 0.00000005 0.00000032 0.79350359 0 -0.60076215 0.09714371 0.99141261 0 -0.12909413 0.0208744 0.97444505 0 0.20149715 0.09927605 1 0 0.00000005 0.0000001 0.80649889 0 -0.51754294 0.28584759 0.98834754 0 -0.13324186 0.07359176 0.71046535 0 0.0482245 0.7020779 0.99979833 0 -0.01974813 0.00364772 1 0 0 0 0.99808177 0 -0.0617519 0.00441289 0.99679401 0 0.07875572 -0.0141153 0.99985058 0 -0.01530594 0.00803412 0.99192392 0 -0.02433605 -0.12447772 1 0 0 0 1 0 0 0 1 0 0 0 1 0 0 0 0.92387953 0 -0.38268125 0.00129169 0.99327085 0 -0.02648689 0.11274515 1 0 0 0 1 0 0 0 1 0 0 0 1 0 0 0 0.92387953 0 -0.37686031 0.06650503"/>
   </keyframe>
   <custom>
     <numeric name="hmrsim_model_version" data="1"/>
     <numeric name="up" data="0 1 0"/>
-    <numeric name="floor" data="-100.99818371641528"/>
-    <numeric name="size" data="2897.637395715413"/>
-    <numeric name="meters_per_unit" data="0.0008063428571428572"/>
+    <numeric name="floor" data="-100.99818"/>
+    <numeric name="size" data="2897.6374"/>
+    <numeric name="meters_per_unit" data="0.000806342857"/>
     <text name="species" data="human"/>
     <text name="feet" data="ltoes rtoes"/>
     <text name="rangekind_lfemur" data="euler_xyz xyz"/>
     <numeric name="range_lfemur" data="-160 32.965 -70 70 -60 70"/>
-    <numeric name="rangeframe_lfemur" data="0.37208480070348926 -0.8946631236005652 0.24724642839629538 0.9072914649531537 0.40678088341489105 0.10654346770854133 -0.1958956321835812 0.18468136927551862 0.9630771999865403 -5.245432609157239e-07 -0.9999999999998626 0 0.9871774147811552 -5.178172603122875e-07 0.1596269142272906 -0.15962691422726868 8.373122215909232e-08 0.9871774147812912"/>
+    <numeric name="rangeframe_lfemur" data="0.3720848 -0.89466312 0.24724643 0.90729146 0.40678088 0.10654347 -0.19589563 0.18468137 0.9630772 -0.00000052 -1 0 0.98717741 -0.00000052 0.15962691 -0.15962691 0.00000008 0.98717741"/>
     <text name="rangekind_ltibia" data="euler_xyz xyz"/>
     <numeric name="range_ltibia" data="-13.7477 170 -5.00006 5.00006 -5.00006 5.00006"/>
-    <numeric name="rangeframe_ltibia" data="-5.245432609157239e-07 -0.9999999999998626 0 0.9871774147811552 -5.178172603122875e-07 0.1596269142272906 -0.15962691422726868 8.373122215909232e-08 0.9871774147812912 1.324095254042815e-07 -0.9999999999999912 0 0.9871774147812824 1.3071169293089088e-07 0.1596269142272906 -0.15962691422728928 -2.113612394862964e-08 0.9871774147812912"/>
+    <numeric name="rangeframe_ltibia" data="-0.00000052 -1 0 0.98717741 -0.00000052 0.15962691 -0.15962691 0.00000008 0.98717741 0.00000013 -1 0 0.98717741 0.00000013 0.15962691 -0.15962691 -0.00000002 0.98717741"/>
     <text name="rangekind_lfoot" data="euler_xyz xyz"/>
     <numeric name="range_lfoot" data="-45 90 -5.00005 5.00005 -70 33.9605"/>
-    <numeric name="rangeframe_lfoot" data="1.3240952545979265e-07 0 -0.9999999999999912 0.9871774147812825 -0.15962691422729064 1.307116929574741e-07 -0.1596269142272893 -0.9871774147812912 -2.1136123784231576e-08 4.542302622836732e-07 -0.9657979304727625 -0.2592958879240522 0.9871773429626243 -0.04139028455681281 0.15416788863300712 -0.15962735837270153 -0.25597109570972076 0.9534138160421834"/>
+    <numeric name="rangeframe_lfoot" data="0.00000013 0 -1 0.98717741 -0.15962691 0.00000013 -0.15962691 -0.98717741 -0.00000002 0.00000045 -0.96579793 -0.25929589 0.98717734 -0.04139028 0.15416789 -0.15962736 -0.2559711 0.95341382"/>
     <text name="rangekind_ltoes" data="euler_xyz xyz"/>
     <numeric name="range_ltoes" data="-90 49.5239 -5.00005 5.00005 -5.00006 5.00006"/>
-    <numeric name="rangeframe_ltoes" data="4.542302622836732e-07 -0.9657979304727625 -0.2592958879240522 0.9871773429626243 -0.04139028455681281 0.15416788863300712 -0.15962735837270153 -0.25597109570972076 0.9534138160421834 0 -0.9999999999999999 0 0.9871773333987116 0 0.15962741751907475 -0.1596274175190747 0 0.9871773333987117"/>
+    <numeric name="rangeframe_ltoes" data="0.00000045 -0.96579793 -0.25929589 0.98717734 -0.04139028 0.15416789 -0.15962736 -0.2559711 0.95341382 0 -1 0 0.98717733 0 0.15962742 -0.15962742 0 0.98717733"/>
     <text name="rangekind_rfemur" data="euler_xyz xyz"/>
     <numeric name="range_rfemur" data="-160 37.2562 -70 70 -70 60"/>
-    <numeric name="rangeframe_rfemur" data="-0.35922080168529413 -0.8990865083374916 0.2502076460903463 0.8387609485780274 -0.19347768843020577 0.5089660649003935 -0.40919492516044476 0.3926956004403432 0.8236198629329771 5.024799885789007e-07 -0.9999999999998737 0 0.8753581603560894 4.398499584226844e-07 0.4834750160016637 -0.48347501600160264 -2.429365204990613e-07 0.8753581603562"/>
+    <numeric name="rangeframe_rfemur" data="-0.3592208 -0.89908651 0.25020765 0.83876095 -0.19347769 0.50896606 -0.40919493 0.3926956 0.82361986 0.0000005 -1 0 0.87535816 0.00000044 0.48347502 -0.48347502 -0.00000024 0.87535816"/>
     <text name="rangekind_rtibia" data="euler_xyz xyz"/>
     <numeric name="range_rtibia" data="-13.9424 170 -5.00006 5.00006 -5.00006 5.00006"/>
-    <numeric name="rangeframe_rtibia" data="5.024799885789007e-07 -0.9999999999998737 0 0.8753581603560894 4.398499584226844e-07 0.4834750160016637 -0.48347501600160264 -2.429365204990613e-07 0.8753581603562 7.216539987325273e-07 -0.9999999999997395 0 0.8753581603559719 6.317057167287641e-07 0.4834750160016637 -0.48347501600153786 -3.489016785911746e-07 0.8753581603562"/>
+    <numeric name="rangeframe_rtibia" data="0.0000005 -1 0 0.87535816 0.00000044 0.48347502 -0.48347502 -0.00000024 0.87535816 0.00000072 -1 0 0.87535816 0.00000063 0.48347502 -0.48347502 -0.00000035 0.87535816"/>
     <text name="rangekind_rfoot" data="euler_xyz xyz"/>
     <numeric name="range_rfoot" data="-45.4766 90 -5.00005 5.00005 -44.3216 70"/>
-    <numeric name="rangeframe_rfoot" data="7.216539986770162e-07 0 -0.9999999999997395 0.875358160355972 -0.4834750160016637 6.317057168092788e-07 -0.48347501600153786 -0.8753581603562 -3.4890167844539815e-07 1.2213313508149353e-07 -0.9536617195906204 -0.30088091429574954 0.8753578612922974 -0.14546846581593934 0.4610721636869131 -0.4834755574729295 -0.2633785299537872 0.8347952654906602"/>
+    <numeric name="rangeframe_rfoot" data="0.00000072 0 -1 0.87535816 -0.48347502 0.00000063 -0.48347502 -0.87535816 -0.00000035 0.00000012 -0.95366172 -0.30088091 0.87535786 -0.14546847 0.46107216 -0.48347556 -0.26337853 0.83479527"/>
     <text name="rangekind_rtoes" data="euler_xyz xyz"/>
     <numeric name="range_rtoes" data="-90 60.0378 -5.00005 5.00005 -5.00006 5.00006"/>
-    <numeric name="rangeframe_rtoes" data="1.2213313508149353e-07 -0.9536617195906204 -0.30088091429574954 0.8753578612922974 -0.14546846581593934 0.4610721636869131 -0.4834755574729295 -0.2633785299537872 0.8347952654906602 0 -1 0 0.8753578521983384 0 0.48347557393803453 -0.48347557393803464 0 0.8753578521983384"/>
+    <numeric name="rangeframe_rtoes" data="0.00000012 -0.95366172 -0.30088091 0.87535786 -0.14546847 0.46107216 -0.48347556 -0.26337853 0.83479527 0 -1 0 0.87535785 0 0.48347557 -0.48347557 0 0.87535785"/>
     <text name="rangekind_lowerback" data="euler_xyz xyz"/>
     <numeric name="range_lowerback" data="-20 45 -30 30 -30 30"/>
-    <numeric name="rangeframe_lowerback" data="1 0 0 0 1 0 0 0 1 0.009522032313750595 0.9976040483732954 -0.06852367160206349 -0.9976040483732954 0.014173236962613744 0.0677147105377639 0.06852367160206349 0.0677147105377639 0.9953487953511369"/>
+    <numeric name="rangeframe_lowerback" data="1 0 0 0 1 0 0 0 1 0.00952203 0.99760405 -0.06852367 -0.99760405 0.01417324 0.06771471 0.06852367 0.06771471 0.9953488"/>
     <text name="rangekind_upperback" data="euler_xyz xyz"/>
     <numeric name="range_upperback" data="-20 45 -30 30 -30 30"/>
-    <numeric name="rangeframe_upperback" data="0.009522032313750595 0.9976040483732954 -0.06852367160206349 -0.9976040483732954 0.014173236962613744 0.0677147105377639 0.06852367160206349 0.0677147105377639 0.9953487953511369 0.0049437492501276945 0.999576709303977 -0.028669871998047096 -0.9976568260830742 0.006886618819042361 0.06806931651697343 0.06823794188864843 0.02826617586929217 0.997268572947392"/>
+    <numeric name="rangeframe_upperback" data="0.00952203 0.99760405 -0.06852367 -0.99760405 0.01417324 0.06771471 0.06852367 0.06771471 0.9953488 0.00494375 0.99957671 -0.02866987 -0.99765683 0.00688662 0.06806932 0.06823794 0.02826618 0.99726857"/>
     <text name="rangekind_thorax" data="euler_xyz xyz"/>
     <numeric name="range_thorax" data="-20 45 -30 30 -30 30"/>
-    <numeric name="rangeframe_thorax" data="0.0049437492501276945 0.999576709303977 -0.028669871998047096 -0.9976568260830742 0.006886618819042361 0.06806931651697343 0.06823794188864843 0.02826617586929217 0.997268572947392 0.004943749250127684 0.999576709303977 -0.028669871998047096 -0.9976568260830742 0.00688661881904235 0.06806931651697343 0.06823794188864843 0.02826617586929217 0.997268572947392"/>
+    <numeric name="rangeframe_thorax" data="0.00494375 0.99957671 -0.02866987 -0.99765683 0.00688662 0.06806932 0.06823794 0.02826618 0.99726857 0.00494375 0.99957671 -0.02866987 -0.99765683 0.00688662 0.06806932 0.06823794 0.02826618 0.99726857"/>
     <text name="rangekind_lowerneck" data="euler_xyz xyz"/>
     <numeric name="range_lowerneck" data="-30.8198 45 -30 30 -30.9564 30"/>
-    <numeric name="rangeframe_lowerneck" data="0.004943749250127684 0.999576709303977 -0.028669871998047096 -0.9976568260830742 0.00688661881904235 0.06806931651697343 0.06823794188864843 0.02826617586929217 0.997268572947392 0.004529117441906369 0.9954593596614152 0.09507970528815506 -0.9976987091648449 -0.00193418078986441 0.06777569383985725 0.06765185012990674 -0.09516786331087362 0.993159758028306"/>
+    <numeric name="rangeframe_lowerneck" data="0.00494375 0.99957671 -0.02866987 -0.99765683 0.00688662 0.06806932 0.06823794 0.02826618 0.99726857 0.00452912 0.99545936 0.09507971 -0.99769871 -0.00193418 0.06777569 0.06765185 -0.09516786 0.99315976"/>
     <text name="rangekind_upperneck" data="euler_xyz xyz"/>
     <numeric name="range_upperneck" data="-31.37 53.0672 -36.2537 30 -30 38.0109"/>
-    <numeric name="rangeframe_upperneck" data="0.004529117441906369 0.9954593596614152 0.09507970528815506 -0.9976987091648449 -0.00193418078986441 0.06777569383985725 0.06765185012990674 -0.09516786331087362 0.993159758028306 0.02192468160760439 0.9977104819866421 -0.0639773590451121 -0.997324104930456 0.02629049352402998 0.06821612474281633 0.06974193904007622 0.06231054552998997 0.995617124126883"/>
+    <numeric name="rangeframe_upperneck" data="0.00452912 0.99545936 0.09507971 -0.99769871 -0.00193418 0.06777569 0.06765185 -0.09516786 0.99315976 0.02192468 0.99771048 -0.06397736 -0.9973241 0.02629049 0.06821612 0.06974194 0.06231055 0.99561712"/>
     <text name="rangekind_head" data="euler_xyz xyz"/>
     <numeric name="range_head" data="-20 45 -30 30 -30 30"/>
-    <numeric name="rangeframe_head" data="0.02192468160760439 0.9977104819866421 -0.0639773590451121 -0.997324104930456 0.02629049352402998 0.06821612474281633 0.06974193904007622 0.06231054552998997 0.995617124126883 0.008023339643716655 0.9994437490287966 -0.03237002545913271 -0.9975647469229466 0.010242716295950643 0.06899030699625505 0.06928348805825535 0.03173766358987382 0.9970920313553495"/>
+    <numeric name="rangeframe_head" data="0.02192468 0.99771048 -0.06397736 -0.9973241 0.02629049 0.06821612 0.06974194 0.06231055 0.99561712 0.00802334 0.99944375 -0.03237003 -0.99756475 0.01024272 0.06899031 0.06928349 0.03173766 0.99709203"/>
     <text name="rangekind_lhumerus" data="euler_xyz xyz"/>
     <numeric name="range_lhumerus" data="-104.328 136.1 -111.535 90 -90 129.615"/>
-    <numeric name="rangeframe_lhumerus" data="-0.23772302679428664 -0.9678261099324392 -0.08246443757647756 -0.8345006475400034 0.24694484705283196 -0.49257173261299525 0.49708795176213794 -0.04827901663347455 -0.8663559919373948 0 -0.9999999999999999 0 -0.864332793884818 0 -0.5029202933022933 0.5029202933022933 0 -0.864332793884818"/>
+    <numeric name="rangeframe_lhumerus" data="-0.23772303 -0.96782611 -0.08246444 -0.83450065 0.24694485 -0.49257173 0.49708795 -0.04827902 -0.86635599 0 -1 0 -0.86433279 0 -0.50292029 0.50292029 0 -0.86433279"/>
     <text name="rangekind_lradius" data="euler_xyz xyz"/>
     <numeric name="range_lradius" data="-13.1538 170 -5.00006 5.00005 -5.00009 5.00009"/>
-    <numeric name="rangeframe_lradius" data="0 -0.9999999999999999 0 -0.864332793884818 0 -0.5029202933022933 0.5029202933022933 0 -0.864332793884818 0 -0.9999999999999999 0 -0.864332793884818 0 -0.5029202933022933 0.5029202933022933 0 -0.864332793884818"/>
+    <numeric name="rangeframe_lradius" data="0 -1 0 -0.86433279 0 -0.50292029 0.50292029 0 -0.86433279 0 -1 0 -0.86433279 0 -0.50292029 0.50292029 0 -0.86433279"/>
     <text name="rangekind_lwrist" data="euler_xyz xyz"/>
     <numeric name="range_lwrist" data="-5 5 -180 125.923 -5 5"/>
-    <numeric name="rangeframe_lwrist" data="0 -0.9999999999999999 0 -0.0033753531360977015 0 0.999994303479378 -0.999994303479378 0 -0.0033753531360976876 0 -0.9999999999999999 0 -0.0033753531360977015 0 0.999994303479378 -0.999994303479378 0 -0.0033753531360976876"/>
+    <numeric name="rangeframe_lwrist" data="0 -1 0 -0.00337535 0 0.9999943 -0.9999943 0 -0.00337535 0 -1 0 -0.00337535 0 0.9999943 -0.9999943 0 -0.00337535"/>
     <text name="rangekind_lhand" data="euler_xyz xyz"/>
     <numeric name="range_lhand" data="-90 90 -5.00008 5.00008 -63.4198 90.1907"/>
-    <numeric name="rangeframe_lhand" data="0 -0.9999999999999999 0 -0.0033753531360977015 0 0.999994303479378 -0.999994303479378 0 -0.0033753531360976876 0 -0.9999999999999999 0 -0.0033753531360977015 0 0.999994303479378 -0.999994303479378 0 -0.0033753531360976876"/>
+    <numeric name="rangeframe_lhand" data="0 -1 0 -0.00337535 0 0.9999943 -0.9999943 0 -0.00337535 0 -1 0 -0.00337535 0 0.9999943 -0.9999943 0 -0.00337535"/>
     <text name="rangekind_lfingers" data="euler_xyz xyz"/>
     <numeric name="range_lfingers" data="-5 90 -5 5 -5 5"/>
-    <numeric name="rangeframe_lfingers" data="0 -0.9999999999999999 0 -0.0033753531360977015 0 0.999994303479378 -0.999994303479378 0 -0.0033753531360976876 0 -0.9999999999999999 0 -0.0033753531360977015 0 0.999994303479378 -0.999994303479378 0 -0.0033753531360976876"/>
+    <numeric name="rangeframe_lfingers" data="0 -1 0 -0.00337535 0 0.9999943 -0.9999943 0 -0.00337535 0 -1 0 -0.00337535 0 0.9999943 -0.9999943 0 -0.00337535"/>
     <text name="rangekind_lthumb" data="euler_xyz xyz"/>
     <numeric name="range_lthumb" data="-45 62.9206 -5.00007 5.00008 -126.894 109.142"/>
-    <numeric name="rangeframe_lthumb" data="0.7071067811865474 -0.7071067811865474 0 -0.002386735091434131 -0.0023867350914338887 0.999994303479378 -0.7071027531381865 -0.7071027531381865 -0.0033753531360977986 0 -0.9999999999999998 0 -0.003375353136097928 0 0.999994303479378 -0.9999943034793779 0 -0.0033753531360979144"/>
+    <numeric name="rangeframe_lthumb" data="0.70710678 -0.70710678 0 -0.00238674 -0.00238674 0.9999943 -0.70710275 -0.70710275 -0.00337535 0 -1 0 -0.00337535 0 0.9999943 -0.9999943 0 -0.00337535"/>
     <text name="rangekind_rhumerus" data="euler_xyz xyz"/>
     <numeric name="range_rhumerus" data="-103.166 107.874 -90 92.3808 -131.706 90"/>
-    <numeric name="rangeframe_rhumerus" data="0.22846570254623022 -0.9731739509444605 -0.027127181261715115 -0.9138075740357471 -0.22397294372093468 0.3388094421882029 -0.33579627811361995 -0.052617313539628285 -0.9404638631658916 0 -0.9999999999999997 0 -0.9397404807184336 0 0.34188862060484954 -0.3418886206048496 0 -0.9397404807184337"/>
+    <numeric name="rangeframe_rhumerus" data="0.2284657 -0.97317395 -0.02712718 -0.91380757 -0.22397294 0.33880944 -0.33579628 -0.05261731 -0.94046386 0 -1 0 -0.93974048 0 0.34188862 -0.34188862 0 -0.93974048"/>
     <text name="rangekind_rradius" data="euler_xyz xyz"/>
     <numeric name="range_rradius" data="-13.3665 170 -5.00005 5.00006 -5.00009 5.00009"/>
-    <numeric name="rangeframe_rradius" data="0 -0.9999999999999997 0 -0.9397404807184336 0 0.34188862060484954 -0.3418886206048496 0 -0.9397404807184337 0 -0.9999999999999997 0 -0.9397404807184336 0 0.34188862060484954 -0.3418886206048496 0 -0.9397404807184337"/>
+    <numeric name="rangeframe_rradius" data="0 -1 0 -0.93974048 0 0.34188862 -0.34188862 0 -0.93974048 0 -1 0 -0.93974048 0 0.34188862 -0.34188862 0 -0.93974048"/>
     <text name="rangekind_rwrist" data="euler_xyz xyz"/>
     <numeric name="range_rwrist" data="-5 5 -180 75.9823 -5 5"/>
-    <numeric name="rangeframe_rwrist" data="0 -0.9999999999999997 0 0.17378600965059737 0 -0.9847834395691887 0.9847834395691887 0 0.1737860096505974 0 -0.9999999999999997 0 0.17378600965059737 0 -0.9847834395691887 0.9847834395691887 0 0.1737860096505974"/>
+    <numeric name="rangeframe_rwrist" data="0 -1 0 0.17378601 0 -0.98478344 0.98478344 0 0.17378601 0 -1 0 0.17378601 0 -0.98478344 0.98478344 0 0.17378601"/>
     <text name="rangekind_rhand" data="euler_xyz xyz"/>
     <numeric name="range_rhand" data="-90 90 -5.00007 5.00008 -70.0779 60.4378"/>
-    <numeric name="rangeframe_rhand" data="0 -0.9999999999999997 0 0.17378600965059737 0 -0.9847834395691887 0.9847834395691887 0 0.1737860096505974 0 -0.9999999999999997 0 0.17378600965059737 0 -0.9847834395691887 0.9847834395691887 0 0.1737860096505974"/>
+    <numeric name="rangeframe_rhand" data="0 -1 0 0.17378601 0 -0.98478344 0.98478344 0 0.17378601 0 -1 0 0.17378601 0 -0.98478344 0.98478344 0 0.17378601"/>
     <text name="rangekind_rfingers" data="euler_xyz xyz"/>
     <numeric name="range_rfingers" data="-5 90 -5 5 -5 5"/>
-    <numeric name="rangeframe_rfingers" data="0 -0.9999999999999997 0 0.17378600965059737 0 -0.9847834395691887 0.9847834395691887 0 0.1737860096505974 0 -0.9999999999999997 0 0.17378600965059737 0 -0.9847834395691887 0.9847834395691887 0 0.1737860096505974"/>
+    <numeric name="rangeframe_rfingers" data="0 -1 0 0.17378601 0 -0.98478344 0.98478344 0 0.17378601 0 -1 0 0.17378601 0 -0.98478344 0.98478344 0 0.17378601"/>
     <text name="rangekind_rthumb" data="euler_xyz xyz"/>
     <numeric name="range_rthumb" data="-45.5492 51.712 -5.00007 5.00006 -98.4143 45"/>
-    <numeric name="rangeframe_rthumb" data="-0.7071067811865472 -0.7071067811865472 0 0.12288526589928804 -0.12288526589928823 -0.9847834395691887 0.6963470481195859 -0.6963470481195858 0.1737860096505973 0 -0.9999999999999996 0 0.17378600965059718 0 -0.9847834395691887 0.9847834395691886 0 0.1737860096505972"/>
+    <numeric name="rangeframe_rthumb" data="-0.70710678 -0.70710678 0 0.12288527 -0.12288527 -0.98478344 0.69634705 -0.69634705 0.17378601 0 -1 0 0.17378601 0 -0.98478344 0.98478344 0 0.17378601"/>
   </custom>
 </mujoco>

@@ -24,13 +24,13 @@
     </default>
   </default>
   <worldbody>
-    <light name="top" directional="true" diffuse=".6 .6 .6" pos="-337.39959 -963.907307 6849.565482" dir="0.048719993 0.139186763 -0.989066938"/>
-    <light name="fill" directional="true" diffuse=".3 .3 .3" pos="-3395.18088 -841.118089 5977.02018" dir="0.490259005 0.121456185 -0.86307271" castshadow="false"/>
+    <light name="top" directional="true" diffuse=".6 .6 .6" pos="-337.39959 -963.90731 6849.56548" dir="0.04871999 0.13918676 -0.98906694"/>
+    <light name="fill" directional="true" diffuse=".3 .3 .3" pos="-3395.18088 -841.11809 5977.02018" dir="0.490259 0.12145618 -0.86307271" castshadow="false"/>
     <!-- Floor: under the reference motion's lowest body points (5th percentile). -->
-    <geom name="floor" type="plane" size="1.731e+04 1.731e+04 173.1" pos="1230.315353 3514.852992 -24976.691787" zaxis="-0.048719993 -0.139186763 0.989066938" material="grid"/>
+    <geom name="floor" type="plane" size="1.731e+04 1.731e+04 173.1" pos="1230.31535 3514.85299 -24976.69179" zaxis="-0.04871999 -0.13918676 0.98906694" material="grid"/>
     <body name="fish_0" childclass="body">
       <freejoint name="fish_0"/>
-      <camera name="track" mode="trackcom" pos="-168.699795 -481.953654 3424.782741" xyaxes="0.998812476 -0.00678924 0.048244626 0 0.990242875 0.139352247"/>
+      <camera name="track" mode="trackcom" pos="-168.6998 -481.95365 3424.78274" xyaxes="0.99881248 -0.00678924 0.04824463 0 0.99024287 0.13935225"/>
       <geom name="fish_0__fish_1" class="fish" type="sphere" pos="43.283 0 0" size="64.2"/>
       <body name="fish_1" pos="86.566 0 0">
         <!-- y -8.915 .. 9.22 (rotvec): the data -->
@@ -101,32 +101,32 @@
                                   <!-- y -9.916 .. 8.41 (rotvec): the data -->
                                   <!-- z -13.15 .. 13.17 (rotvec): the data -->
                                   <joint name="fish_14"/>
-                                  <geom name="fish_14__fish_15" class="fish" fromto="39.82234617799785 0 0 46.74365382200215 0 0" size="39.82"/>
+                                  <geom name="fish_14__fish_15" class="fish" fromto="39.82235 0 0 46.74365 0 0" size="39.82"/>
                                   <body name="fish_15" pos="86.566 0 0">
                                     <!-- y -10.04 .. 8.453 (rotvec): the data -->
                                     <!-- z -13.15 .. 13.18 (rotvec): the data -->
                                     <joint name="fish_15"/>
-                                    <geom name="fish_15__fish_16" class="fish" fromto="35.36912603550298 0 0 51.19687396449703 0 0" size="35.37"/>
+                                    <geom name="fish_15__fish_16" class="fish" fromto="35.36913 0 0 51.19687 0 0" size="35.37"/>
                                     <body name="fish_16" pos="86.566 0 0">
                                       <!-- y -9.913 .. 8.437 (rotvec): the data -->
                                       <!-- z -13.17 .. 13.18 (rotvec): the data -->
                                       <joint name="fish_16"/>
-                                      <geom name="fish_16__fish_17" class="fish" fromto="30.602298840719733 0 0 55.963701159280276 0 0" size="30.6"/>
+                                      <geom name="fish_16__fish_17" class="fish" fromto="30.6023 0 0 55.9637 0 0" size="30.6"/>
                                       <body name="fish_17" pos="86.566 0 0">
                                         <!-- y -10.02 .. 8.415 (rotvec): the data -->
                                         <!-- z -13.15 .. 13.18 (rotvec): the data -->
                                         <joint name="fish_17"/>
-                                        <geom name="fish_17__fish_18" class="fish" fromto="25.521864593648125 0 0 61.044135406351884 0 0" size="25.52"/>
+                                        <geom name="fish_17__fish_18" class="fish" fromto="25.52186 0 0 61.04414 0 0" size="25.52"/>
                                         <body name="fish_18" pos="86.566 0 0">
                                           <!-- y -9.922 .. 8.421 (rotvec): the data -->
                                           <!-- z -13.16 .. 13.18 (rotvec): the data -->
                                           <joint name="fish_18"/>
-                                          <geom name="fish_18__fish_19" class="fish" fromto="20.127823294288138 0 0 66.43817670571187 0 0" size="20.13"/>
+                                          <geom name="fish_18__fish_19" class="fish" fromto="20.12782 0 0 66.43818 0 0" size="20.13"/>
                                           <body name="fish_19" pos="86.566 0 0">
                                             <!-- y -10.03 .. 8.449 (rotvec): the data -->
                                             <!-- z -13.16 .. 13.18 (rotvec): the data -->
                                             <joint name="fish_19"/>
-                                            <geom name="fish_19__fish_20" class="fish" fromto="8.656600000000003 0 0 77.90939999999999 0 0" size="8.657"/>
+                                            <geom name="fish_19__fish_20" class="fish" fromto="8.6566 0 0 77.9094 0 0" size="8.657"/>
                                             <body name="fish_20" pos="86.566 0 0">
                                             </body>
                                           </body>
@@ -151,13 +151,13 @@
     </body>
   </worldbody>
   <keyframe>
-    <key name="neutral" qpos="1225.3876 3500.775 -24876.653 1 0 0 0 1 0 0 0 1 0 0 0 1 0 0 0 1 0 0 0 1 0 0 0 1 0 0 0 1 0 0 0 1 0 0 0 1 0 0 0 1 0 0 0 1 0 0 0 1 0 0 0 1 0 0 0 1 0 0 0 1 0 0 0 1 0 0 0 1 0 0 0 1 0 0 0 1 0 0 0"/>
+    <key name="neutral" qpos="1225.38759 3500.775 -24876.65298 1 0 0 0 1 0 0 0 1 0 0 0 1 0 0 0 1 0 0 0 1 0 0 0 1 0 0 0 1 0 0 0 1 0 0 0 1 0 0 0 1 0 0 0 1 0 0 0 1 0 0 0 1 0 0 0 1 0 0 0 1 0 0 0 1 0 0 0 1 0 0 0 1 0 0 0 1 0 0 0"/>
   </keyframe>
   <custom>
     <numeric name="hmrsim_model_version" data="1"/>
-    <numeric name="up" data="-0.048719992566162974 -0.13918676318898227 0.98906693771318"/>
-    <numeric name="floor" data="-25252.782025380227"/>
-    <numeric name="size" data="1731.3200000000004"/>
+    <numeric name="up" data="-0.04871999 -0.13918676 0.98906694"/>
+    <numeric name="floor" data="-25252.78203"/>
+    <numeric name="size" data="1731.32"/>
     <numeric name="meters_per_unit" data="0"/>
     <text name="species" data="fish"/>
     <text name="rangekind_fish_1" data="rotvec yz"/>

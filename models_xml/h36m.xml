@@ -37,69 +37,69 @@
   </default>
   <worldbody>
     <light name="top" directional="true" diffuse=".6 .6 .6" pos="0 10310.12444 0" dir="0 -1 0"/>
-    <light name="fill" directional="true" diffuse=".3 .3 .3" pos="-4610.827821 9221.655642 0" dir="0.447213595 -0.894427191 0" castshadow="false"/>
+    <light name="fill" directional="true" diffuse=".3 .3 .3" pos="-4610.82782 9221.65564 0" dir="0.4472136 -0.89442719 0" castshadow="false"/>
     <!-- Floor: under the reference motion's lowest body points (5th percentile). -->
-    <geom name="floor" type="plane" size="2.578e+04 2.578e+04 257.8" pos="0 10.188867 0" zaxis="0 1 0" material="grid"/>
+    <geom name="floor" type="plane" size="2.578e+04 2.578e+04 257.8" pos="0 10.18887 0" zaxis="0 1 0" material="grid"/>
     <body name="Hips" childclass="body">
       <freejoint name="Hips"/>
-      <camera name="track" mode="trackcom" pos="0 644.382778 6443.827775" xyaxes="1 0 0 0 0.984807753 -0.173648178"/>
-      <geom name="Hips__RightUpLeg" class="pelvis" type="sphere" pos="-66.4742955 0 0"/>
-      <geom name="Hips__LeftUpLeg" class="pelvis" type="sphere" pos="66.474413 0 0"/>
-      <body name="RightUpLeg" pos="-132.948591 0 0">
+      <camera name="track" mode="trackcom" pos="0 644.38278 6443.82777" xyaxes="1 0 0 0 0.98480775 -0.17364818"/>
+      <geom name="Hips__RightUpLeg" class="pelvis" type="sphere" pos="-66.4743 0 0"/>
+      <geom name="Hips__LeftUpLeg" class="pelvis" type="sphere" pos="66.47441 0 0"/>
+      <body name="RightUpLeg" pos="-132.94859 0 0">
         <!-- x -160 .. 37.26 (euler_xyz): CMU ASF (rfemur) via the h36m correspondence, upper end widened to the data -->
         <!-- y -70 .. 70 (euler_xyz): CMU ASF (rfemur) via the h36m correspondence -->
         <!-- z -70 .. 60 (euler_xyz): CMU ASF (rfemur) via the h36m correspondence -->
         <joint name="RightUpLeg"/>
-        <geom name="RightUpLeg__RightLeg" class="thigh" fromto="73.5630199687314 0 0 369.3315920312686 0 0"/>
-        <body name="RightLeg" pos="442.894612 0 0">
+        <geom name="RightUpLeg__RightLeg" class="thigh" fromto="73.56302 0 0 369.33159 0 0"/>
+        <body name="RightLeg" pos="442.89461 0 0">
           <!-- x -13.94 .. 170 (euler_xyz): CMU ASF (rtibia) via the h36m correspondence, lower end widened to the data -->
           <!-- y -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
           <!-- z -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
           <joint name="RightLeg"/>
-          <geom name="RightLeg__RightFoot" class="shin" fromto="45.976887480457115 0 0 408.22955951954293 0 0"/>
-          <body name="RightFoot" pos="454.206447 0 0">
+          <geom name="RightLeg__RightFoot" class="shin" fromto="45.97689 0 0 408.22956 0 0"/>
+          <body name="RightFoot" pos="454.20645 0 0">
             <!-- x -45.48 .. 90 (euler_xyz): CMU ASF (rfoot) via the h36m correspondence, lower end widened to the data -->
             <!-- y -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
             <!-- z -44.32 .. 70 (euler_xyz): CMU ASF (rfoot) via the h36m correspondence, lower end widened to the data -->
             <joint name="RightFoot"/>
-            <geom name="RightFoot__RightToeBase" class="foot" fromto="32.183821236319986 0 0 130.58325676368 0 0"/>
-            <body name="RightToeBase" pos="162.767078 0 0">
+            <geom name="RightFoot__RightToeBase" class="foot" fromto="32.18382 0 0 130.58326 0 0"/>
+            <body name="RightToeBase" pos="162.76708 0 0">
               <!-- x -90 .. 60.04 (euler_xyz): CMU ASF (rtoes) via the h36m correspondence, upper end widened to the data -->
               <!-- y -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
               <!-- z -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
               <joint name="RightToeBase"/>
-              <geom name="RightToeBase__RightToeSite" class="toe" fromto="20.22983049140113 0 0 54.76960650859886 0 0"/>
-              <body name="RightToeSite" pos="74.999437 0 0">
+              <geom name="RightToeBase__RightToeSite" class="toe" fromto="20.22983 0 0 54.76961 0 0"/>
+              <body name="RightToeSite" pos="74.99944 0 0">
               </body>
             </body>
           </body>
         </body>
       </body>
-      <body name="LeftUpLeg" pos="132.948826 0 0">
+      <body name="LeftUpLeg" pos="132.94883 0 0">
         <!-- x -160 .. 32.97 (euler_xyz): CMU ASF (lfemur) via the h36m correspondence, upper end widened to the data -->
         <!-- y -70 .. 70 (euler_xyz): CMU ASF (lfemur) via the h36m correspondence -->
         <!-- z -60 .. 70 (euler_xyz): CMU ASF (lfemur) via the h36m correspondence -->
         <joint name="LeftUpLeg"/>
-        <geom name="LeftUpLeg__LeftLeg" class="thigh" fromto="73.5630199687314 0 0 369.3313930312686 0 0"/>
-        <body name="LeftLeg" pos="442.894413 0 0">
+        <geom name="LeftUpLeg__LeftLeg" class="thigh" fromto="73.56302 0 0 369.33139 0 0"/>
+        <body name="LeftLeg" pos="442.89441 0 0">
           <!-- x -13.75 .. 170 (euler_xyz): CMU ASF (ltibia) via the h36m correspondence, lower end widened to the data -->
           <!-- y -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
           <!-- z -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
           <joint name="LeftLeg"/>
-          <geom name="LeftLeg__LeftFoot" class="shin" fromto="45.976887480457115 0 0 408.2297025195429 0 0"/>
+          <geom name="LeftLeg__LeftFoot" class="shin" fromto="45.97689 0 0 408.2297 0 0"/>
           <body name="LeftFoot" pos="454.20659 0 0">
             <!-- x -45 .. 90 (euler_xyz): CMU ASF (lfoot) via the h36m correspondence -->
             <!-- y -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
             <!-- z -70 .. 33.96 (euler_xyz): CMU ASF (lfoot) via the h36m correspondence, upper end widened to the data -->
             <joint name="LeftFoot"/>
-            <geom name="LeftFoot__LeftToeBase" class="foot" fromto="32.183821236319986 0 0 130.58360476368003 0 0"/>
-            <body name="LeftToeBase" pos="162.767426 0 0">
+            <geom name="LeftFoot__LeftToeBase" class="foot" fromto="32.18382 0 0 130.5836 0 0"/>
+            <body name="LeftToeBase" pos="162.76743 0 0">
               <!-- x -90 .. 49.52 (euler_xyz): CMU ASF (ltoes) via the h36m correspondence, upper end widened to the data -->
               <!-- y -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
               <!-- z -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
               <joint name="LeftToeBase"/>
-              <geom name="LeftToeBase__LeftToeSite" class="toe" fromto="20.22983049140113 0 0 54.77011750859887 0 0"/>
-              <body name="LeftToeSite" pos="74.999948 0 0">
+              <geom name="LeftToeBase__LeftToeSite" class="toe" fromto="20.22983 0 0 54.77012 0 0"/>
+              <body name="LeftToeSite" pos="74.99995 0 0">
               </body>
             </body>
           </body>
@@ -110,59 +110,59 @@
         <!-- y -30 .. 30 (euler_xyz): CMU ASF (lowerback) via the h36m correspondence -->
         <!-- z -30 .. 30 (euler_xyz): CMU ASF (lowerback) via the h36m correspondence -->
         <joint name="Spine"/>
-        <geom name="Spine__Spine1" class="trunk" fromto="114.94221870114279 0 0 118.44104429885721 0 0"/>
-        <body name="Spine1" pos="233.383263 0 0">
+        <geom name="Spine__Spine1" class="trunk" fromto="114.94222 0 0 118.44104 0 0"/>
+        <body name="Spine1" pos="233.38326 0 0">
           <!-- x -40 .. 90 (euler_xyz): CMU ASF (upperback+thorax) via the h36m correspondence -->
           <!-- y -60 .. 60 (euler_xyz): CMU ASF (upperback+thorax) via the h36m correspondence -->
           <!-- z -60 .. 60 (euler_xyz): CMU ASF (upperback+thorax) via the h36m correspondence -->
           <joint name="Spine1"/>
-          <geom name="Spine1__Neck" class="trunk" fromto="114.94221870114279 0 0 142.1354622988572 0 0"/>
-          <body name="Neck" pos="257.077681 0 0">
+          <geom name="Spine1__Neck" class="trunk" fromto="114.94222 0 0 142.13546 0 0"/>
+          <body name="Neck" pos="257.07768 0 0">
             <!-- x -47.58 .. 90 (euler_xyz): CMU ASF (lowerneck+upperneck) via the h36m correspondence, lower end widened to the data -->
             <!-- y -60 .. 60 (euler_xyz): CMU ASF (lowerneck+upperneck) via the h36m correspondence -->
             <!-- z -60 .. 60 (euler_xyz): CMU ASF (lowerneck+upperneck) via the h36m correspondence -->
             <joint name="Neck"/>
-            <geom name="Neck__Head" class="neck" fromto="55.17226497654854 0 0 65.96267302345147 0 0"/>
-            <body name="Head" pos="121.134938 0 0">
+            <geom name="Neck__Head" class="neck" fromto="55.17226 0 0 65.96267 0 0"/>
+            <body name="Head" pos="121.13494 0 0">
               <!-- x -20 .. 45 (euler_xyz): CMU ASF (head) via the h36m correspondence -->
               <!-- y -30 .. 30 (euler_xyz): CMU ASF (head) via the h36m correspondence -->
               <!-- z -30 .. 30 (euler_xyz): CMU ASF (head) via the h36m correspondence -->
               <joint name="Head"/>
-              <geom name="Head__HeadSite" class="head" type="sphere" pos="57.5011135 0 0"/>
-              <body name="HeadSite" pos="115.002227 0 0">
+              <geom name="Head__HeadSite" class="head" type="sphere" pos="57.50111 0 0"/>
+              <body name="HeadSite" pos="115.00223 0 0">
               </body>
             </body>
           </body>
-          <body name="LeftShoulder" pos="257.077681 0 0">
+          <body name="LeftShoulder" pos="257.07768 0 0">
             <!-- x -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
             <!-- y -20 .. 10 (euler_xyz): CMU ASF (lclavicle) via the h36m correspondence -->
             <!-- z -5 .. 20 (euler_xyz): CMU ASF (lclavicle) via the h36m correspondence, lower end widened to the data -->
             <joint name="LeftShoulder"/>
-            <geom name="LeftShoulder__LeftArm" class="shoulder" fromto="45.976887480457115 0 0 105.05733851954287 0 0"/>
-            <body name="LeftArm" pos="151.034226 0 0">
+            <geom name="LeftShoulder__LeftArm" class="shoulder" fromto="45.97689 0 0 105.05734 0 0"/>
+            <body name="LeftArm" pos="151.03423 0 0">
               <!-- x -104.3 .. 136.1 (euler_xyz): CMU ASF (lhumerus) via the h36m correspondence, lower and upper end widened to the data -->
               <!-- y -111.5 .. 90 (euler_xyz): CMU ASF (lhumerus) via the h36m correspondence, lower end widened to the data -->
               <!-- z -90 .. 129.6 (euler_xyz): CMU ASF (lhumerus) via the h36m correspondence, upper end widened to the data -->
               <joint name="LeftArm"/>
-              <geom name="LeftArm__LeftForeArm" class="upper_arm" fromto="45.976887480457115 0 0 232.90588551954286 0 0"/>
-              <body name="LeftForeArm" pos="278.882773 0 0">
+              <geom name="LeftArm__LeftForeArm" class="upper_arm" fromto="45.97689 0 0 232.90589 0 0"/>
+              <body name="LeftForeArm" pos="278.88277 0 0">
                 <!-- x -13.15 .. 170 (euler_xyz): CMU ASF (lradius) via the h36m correspondence, lower end widened to the data -->
                 <!-- y -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
                 <!-- z -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
                 <joint name="LeftForeArm"/>
-                <geom name="LeftForeArm__LeftHand" class="forearm" fromto="34.02289673553827 0 0 217.71055426446173 0 0"/>
-                <body name="LeftHand" pos="251.733451 0 0">
+                <geom name="LeftForeArm__LeftHand" class="forearm" fromto="34.0229 0 0 217.71055 0 0"/>
+                <body name="LeftHand" pos="251.73345 0 0">
                   <!-- x -118.9 .. 152 (euler_xyz): CMU ASF (lwrist+lhand) via the h36m correspondence, lower and upper end widened to the data -->
                   <!-- y -180 .. 77.44 (euler_xyz): CMU ASF (lwrist+lhand) via the h36m correspondence, upper end widened to the data -->
                   <!-- z -68.18 .. 142.4 (euler_xyz): CMU ASF (lwrist+lhand) via the h36m correspondence, lower and upper end widened to the data -->
                   <joint name="LeftHand"/>
-                  <geom name="LeftHand__LeftWristEnd" class="hand" fromto="22.988443740228558 0 0 77.01174425977143 0 0"/>
-                  <body name="LeftHandThumb" pos="0 0 0" quat="0.7071067811865477 0 -0.7071067811865475 0">
-                    <geom name="LeftHandThumb__LeftThumbSite" class="thumb" fromto="9.195377496091425 0 0 90.80424950390858 0 0"/>
-                    <body name="LeftThumbSite" pos="99.999627 0 0">
+                  <geom name="LeftHand__LeftWristEnd" class="hand" fromto="22.98844 0 0 77.01174 0 0"/>
+                  <body name="LeftHandThumb" pos="0 0 0" quat="0.70710678 0 -0.70710678 0">
+                    <geom name="LeftHandThumb__LeftThumbSite" class="thumb" fromto="9.19538 0 0 90.80425 0 0"/>
+                    <body name="LeftThumbSite" pos="99.99963 0 0">
                     </body>
                   </body>
-                  <body name="LeftWristEnd" pos="100.000188 0 0">
+                  <body name="LeftWristEnd" pos="100.00019 0 0">
                     <body name="LeftWristSite" pos="0 0 0">
                     </body>
                   </body>
@@ -170,36 +170,36 @@
               </body>
             </body>
           </body>
-          <body name="RightShoulder" pos="257.077681 0 0">
+          <body name="RightShoulder" pos="257.07768 0 0">
             <!-- x -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
             <!-- y -10 .. 20 (euler_xyz): CMU ASF (rclavicle) via the h36m correspondence -->
             <!-- z -20 .. 5 (euler_xyz): CMU ASF (rclavicle) via the h36m correspondence, upper end widened to the data -->
             <joint name="RightShoulder"/>
-            <geom name="RightShoulder__RightArm" class="shoulder" fromto="45.976887480457115 0 0 105.05454951954289 0 0"/>
-            <body name="RightArm" pos="151.031437 0 0">
+            <geom name="RightShoulder__RightArm" class="shoulder" fromto="45.97689 0 0 105.05455 0 0"/>
+            <body name="RightArm" pos="151.03144 0 0">
               <!-- x -103.2 .. 107.9 (euler_xyz): CMU ASF (rhumerus) via the h36m correspondence, lower and upper end widened to the data -->
               <!-- y -90 .. 92.38 (euler_xyz): CMU ASF (rhumerus) via the h36m correspondence, upper end widened to the data -->
               <!-- z -131.7 .. 90 (euler_xyz): CMU ASF (rhumerus) via the h36m correspondence, lower end widened to the data -->
               <joint name="RightArm"/>
-              <geom name="RightArm__RightForeArm" class="upper_arm" fromto="45.976887480457115 0 0 232.91603651954287 0 0"/>
-              <body name="RightForeArm" pos="278.892924 0 0">
+              <geom name="RightArm__RightForeArm" class="upper_arm" fromto="45.97689 0 0 232.91604 0 0"/>
+              <body name="RightForeArm" pos="278.89292 0 0">
                 <!-- x -13.37 .. 170 (euler_xyz): CMU ASF (rradius) via the h36m correspondence, lower end widened to the data -->
                 <!-- y -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
                 <!-- z -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
                 <joint name="RightForeArm"/>
-                <geom name="RightForeArm__RightHand" class="forearm" fromto="34.02289673553827 0 0 217.70578326446173 0 0"/>
+                <geom name="RightForeArm__RightHand" class="forearm" fromto="34.0229 0 0 217.70578 0 0"/>
                 <body name="RightHand" pos="251.72868 0 0">
                   <!-- x -109 .. 90 (euler_xyz): CMU ASF (rwrist+rhand) via the h36m correspondence, lower end widened to the data -->
                   <!-- y -180 .. 65.35 (euler_xyz): CMU ASF (rwrist+rhand) via the h36m correspondence, upper end widened to the data -->
                   <!-- z -73.13 .. 80.9 (euler_xyz): CMU ASF (rwrist+rhand) via the h36m correspondence, lower and upper end widened to the data -->
                   <joint name="RightHand"/>
-                  <geom name="RightHand__RightWristEnd" class="hand" fromto="22.988443740228558 0 0 114.51147825977144 0 0"/>
-                  <body name="RightHandThumb" pos="0 0 0" quat="0.7071067811865477 0 -0.7071067811865475 0">
-                    <geom name="RightHandThumb__RightThumbSite" class="thumb" fromto="9.195377496091425 0 0 90.80451050390857 0 0"/>
-                    <body name="RightThumbSite" pos="99.999888 0 0">
+                  <geom name="RightHand__RightWristEnd" class="hand" fromto="22.98844 0 0 114.51148 0 0"/>
+                  <body name="RightHandThumb" pos="0 0 0" quat="0.70710678 0 -0.70710678 0">
+                    <geom name="RightHandThumb__RightThumbSite" class="thumb" fromto="9.19538 0 0 90.80451 0 0"/>
+                    <body name="RightThumbSite" pos="99.99989 0 0">
                     </body>
                   </body>
-                  <body name="RightWristEnd" pos="137.499922 0 0">
+                  <body name="RightWristEnd" pos="137.49992 0 0">
                     <body name="RightWristSite" pos="0 0 0">
                     </body>
                   </body>
@@ -218,73 +218,73 @@
     <exclude body1="LeftShoulder" body2="RightShoulder"/>
   </contact>
   <keyframe>
-    <key name="neutral" qpos="0 922.29266 0 1 0 0 0 0.57357664 3.9848483e-18 3.9848483e-18 -0.8191519 1 9.7857954e-19 -5.5498121e-18 1.0958701e-07 0.7942464 0.14004681 -0.58225345 0.10266674 0.98834754 -3.5103512e-17 -0.14303451 0.052060239 0.81915189 -1.68403e-17 -1.68403e-17 -0.57357665 1 4.1355686e-18 2.3453966e-17 3.2847639e-07 0.78144845 -0.13779065 -0.59932011 -0.10567619 0.99141261 -3.2370361e-17 -0.12288439 -0.044726506 0.71005167 -0.024241301 0.024241301 0.70331454 0.99979833 1.6453699e-05 -0.019950885 0.0022927113 0.99980767 7.8125442e-05 0.017675373 -0.0084967392 0.99985058 -4.9132565e-05 -0.015824558 0.0069571647 0.79151594 0.0087113504 0.018717766 -0.6107997 0.99169643 0.021242747 -0.021242747 -0.12504276 1 0 0 0 1 0 0 0 0.77748173 -0.0091074515 0.047131825 0.62707081 0.99241513 -0.041221273 -0.041221273 0.10823045 1 0 0 0 1 7.7037198e-34 -7.7037198e-34 2.220446e-16"/>
+    <key name="neutral" qpos="0 922.29266 0 1 0 0 0 0.57357664 0 0 -0.8191519 1 0 0 0.00000011 0.7942464 0.14004681 -0.58225345 0.10266674 0.98834754 0 -0.14303451 0.05206024 0.81915189 0 0 -0.57357665 1 0 0 0.00000033 0.78144845 -0.13779065 -0.59932011 -0.10567619 0.99141261 0 -0.12288439 -0.04472651 0.71005167 -0.0242413 0.0242413 0.70331454 0.99979833 0.00001645 -0.01995089 0.00229271 0.99980767 0.00007813 0.01767537 -0.00849674 0.99985058 -0.00004913 -0.01582456 0.00695716 0.79151594 0.00871135 0.01871777 -0.6107997 0.99169643 0.02124275 -0.02124275 -0.12504276 1 0 0 0 1 0 0 0 0.77748173 -0.00910745 0.04713183 0.62707081 0.99241513 -0.04122127 -0.04122127 0.10823045 1 0 0 0 1 0 0 0"/>
   </keyframe>
   <custom>
     <numeric name="hmrsim_model_version" data="1"/>
     <numeric name="up" data="0 1 0"/>
-    <numeric name="floor" data="10.188867039723991"/>
+    <numeric name="floor" data="10.18887"/>
     <numeric name="size" data="2577.53111"/>
     <numeric name="meters_per_unit" data="0.001"/>
     <text name="species" data="human"/>
     <text name="feet" data="LeftToeBase RightToeBase"/>
     <text name="rangekind_RightUpLeg" data="euler_xyz xyz"/>
     <numeric name="range_RightUpLeg" data="-160 37.2562 -70 70 -70 60"/>
-    <numeric name="rangeframe_RightUpLeg" data="0.9396926207859083 0.34202014332566866 0 -0.34202014332566866 0.9396926207859083 0 0 0 0.9999999999999999 5.024799885233896e-07 -0.9999999999998737 0 0.9999999999998738 5.024799885047489e-07 0 0 0 0.9999999999999998"/>
+    <numeric name="rangeframe_RightUpLeg" data="0.93969262 0.34202014 0 -0.34202014 0.93969262 0 0 0 1 0.0000005 -1 0 1 0.0000005 0 0 0 1"/>
     <text name="rangekind_RightLeg" data="euler_xyz xyz"/>
     <numeric name="range_RightLeg" data="-13.9424 170 -5.00006 5.00006 -5.00006 5.00006"/>
-    <numeric name="rangeframe_RightLeg" data="5.024799885233896e-07 -0.9999999999998737 0 0.9999999999998738 5.024799885047489e-07 0 0 0 0.9999999999999998 7.216539986945555e-07 -0.9999999999997394 0 0.9999999999997394 7.216539986698859e-07 0 0 0 0.9999999999999999"/>
+    <numeric name="rangeframe_RightLeg" data="0.0000005 -1 0 1 0.0000005 0 0 0 1 0.00000072 -1 0 1 0.00000072 0 0 0 1"/>
     <text name="rangekind_RightFoot" data="euler_xyz xyz"/>
     <numeric name="range_RightFoot" data="-45.4766 90 -5.00005 5.00005 -44.3216 70"/>
-    <numeric name="rangeframe_RightFoot" data="7.216539986390443e-07 0 -0.9999999999997394 0.9999999999997395 0 7.216539986698859e-07 0 -0.9999999999999999 0 1.221331350763854e-07 -0.9536617195906203 -0.3008809142957495 0.9396926272191517 -0.10290721866378479 0.32617153569380114 -0.342020125650456 -0.2827356166710254 0.8961488741920626"/>
+    <numeric name="rangeframe_RightFoot" data="0.00000072 0 -1 1 0 0.00000072 0 -1 0 0.00000012 -0.95366172 -0.30088091 0.93969263 -0.10290722 0.32617154 -0.34202013 -0.28273562 0.89614887"/>
     <text name="rangekind_RightToeBase" data="euler_xyz xyz"/>
     <numeric name="range_RightToeBase" data="-90 60.0378 -5.00005 5.00005 -5.00006 5.00006"/>
-    <numeric name="rangeframe_RightToeBase" data="1.221331350763854e-07 -0.9536617195906203 -0.3008809142957495 0.9396926272191517 -0.10290721866378479 0.32617153569380114 -0.342020125650456 -0.2827356166710254 0.8961488741920626 0 -0.9999999999999999 0 0.9396926207859083 0 0.3420201433256691 -0.3420201433256691 0 0.9396926207859082"/>
+    <numeric name="rangeframe_RightToeBase" data="0.00000012 -0.95366172 -0.30088091 0.93969263 -0.10290722 0.32617154 -0.34202013 -0.28273562 0.89614887 0 -1 0 0.93969262 0 0.34202014 -0.34202014 0 0.93969262"/>
     <text name="rangekind_LeftUpLeg" data="euler_xyz xyz"/>
     <numeric name="range_LeftUpLeg" data="-160 32.965 -70 70 -60 70"/>
-    <numeric name="rangeframe_LeftUpLeg" data="0.9396926207859083 -0.34202014332566866 0 0.34202014332566866 0.9396926207859083 0 0 0 0.9999999999999999 -5.245432608952912e-07 -0.9999999999998623 0 0.9999999999998622 -5.245432608623483e-07 0 0 0 0.9999999999999998"/>
+    <numeric name="rangeframe_LeftUpLeg" data="0.93969262 -0.34202014 0 0.34202014 0.93969262 0 0 0 1 -0.00000052 -1 0 1 -0.00000052 0 0 0 1"/>
     <text name="rangekind_LeftLeg" data="euler_xyz xyz"/>
     <numeric name="range_LeftLeg" data="-13.7477 170 -5.00006 5.00006 -5.00006 5.00006"/>
-    <numeric name="rangeframe_LeftLeg" data="-5.245432608952912e-07 -0.9999999999998623 0 0.9999999999998622 -5.245432608623483e-07 0 0 0 0.9999999999999998 1.324095254042815e-07 -0.9999999999999912 0 0.9999999999999912 1.3240952540327432e-07 0 0 0 0.9999999999999999"/>
+    <numeric name="rangeframe_LeftLeg" data="-0.00000052 -1 0 1 -0.00000052 0 0 0 1 0.00000013 -1 0 1 0.00000013 0 0 0 1"/>
     <text name="rangekind_LeftFoot" data="euler_xyz xyz"/>
     <numeric name="range_LeftFoot" data="-45 90 -5.00005 5.00005 -70 33.9605"/>
-    <numeric name="rangeframe_LeftFoot" data="1.3240952545979265e-07 0 -0.9999999999999912 0.9999999999999913 0 1.3240952540327432e-07 0 -0.9999999999999999 0 4.5423026227490355e-07 -0.9657979304727624 -0.25929588792405217 0.9396926002938024 0.08868484358836631 -0.33032229030263605 0.3420201996269602 -0.24365827712646235 0.9075532089276629"/>
+    <numeric name="rangeframe_LeftFoot" data="0.00000013 0 -1 1 0 0.00000013 0 -1 0 0.00000045 -0.96579793 -0.25929589 0.9396926 0.08868484 -0.33032229 0.3420202 -0.24365828 0.90755321"/>
     <text name="rangekind_LeftToeBase" data="euler_xyz xyz"/>
     <numeric name="range_LeftToeBase" data="-90 49.5239 -5.00005 5.00005 -5.00006 5.00006"/>
-    <numeric name="rangeframe_LeftToeBase" data="4.5423026227490355e-07 -0.9657979304727624 -0.25929588792405217 0.9396926002938024 0.08868484358836631 -0.33032229030263605 0.3420201996269602 -0.24365827712646235 0.9075532089276629 0 -0.9999999999999999 0 0.9396926207859085 0 -0.3420201433256682 0.3420201433256682 0 0.9396926207859084"/>
+    <numeric name="rangeframe_LeftToeBase" data="0.00000045 -0.96579793 -0.25929589 0.9396926 0.08868484 -0.33032229 0.3420202 -0.24365828 0.90755321 0 -1 0 0.93969262 0 -0.34202014 0.34202014 0 0.93969262"/>
     <text name="rangekind_Spine" data="euler_xyz xyz"/>
     <numeric name="range_Spine" data="-20 45 -30 30 -30 30"/>
-    <numeric name="rangeframe_Spine" data="1 0 0 0 1 0 0 0 1 0.009522032313750595 0.9976040483732954 -0.06852367160206349 -0.9999546110754741 0.009522032313750595 -0.000326633606786592 0.00032663360678660724 0.06852367160206349 0.9976494372978212"/>
+    <numeric name="rangeframe_Spine" data="1 0 0 0 1 0 0 0 1 0.00952203 0.99760405 -0.06852367 -0.99995461 0.00952203 -0.00032663 0.00032663 0.06852367 0.99764944"/>
     <text name="rangekind_Spine1" data="euler_xyz xyz"/>
     <numeric name="range_Spine1" data="-40 90 -60 60 -60 60"/>
-    <numeric name="rangeframe_Spine1" data="0.009522032313750595 0.9976040483732954 -0.06852367160206349 -0.9999546110754741 0.009522032313750595 -0.000326633606786592 0.00032663360678660724 0.06852367160206349 0.9976494372978212 0.004943749250127684 0.999576709303977 -0.028669871998047096 -0.9999877770847527 0.004943749250127684 -7.088333122310596e-05 7.088333122310596e-05 0.028669871998047096 0.9995889322192242"/>
+    <numeric name="rangeframe_Spine1" data="0.00952203 0.99760405 -0.06852367 -0.99995461 0.00952203 -0.00032663 0.00032663 0.06852367 0.99764944 0.00494375 0.99957671 -0.02866987 -0.99998778 0.00494375 -0.00007088 0.00007088 0.02866987 0.99958893"/>
     <text name="rangekind_Neck" data="euler_xyz xyz"/>
     <numeric name="range_Neck" data="-47.5781 90 -60 60 -60 60"/>
-    <numeric name="rangeframe_Neck" data="0.004943749250127684 0.999576709303977 -0.028669871998047096 -0.9999877770847527 0.004943749250127684 -7.088333122310596e-05 7.088333122310596e-05 0.028669871998047096 0.9995889322192242 0.02192468160760439 0.9977104819866423 -0.0639773590451121 -0.9997593787148191 0.02192468160760439 -0.0007021454008513587 0.0007021454008513587 0.0639773590451121 0.9979511032718231"/>
+    <numeric name="rangeframe_Neck" data="0.00494375 0.99957671 -0.02866987 -0.99998778 0.00494375 -0.00007088 0.00007088 0.02866987 0.99958893 0.02192468 0.99771048 -0.06397736 -0.99975938 0.02192468 -0.00070215 0.00070215 0.06397736 0.9979511"/>
     <text name="rangekind_Head" data="euler_xyz xyz"/>
     <numeric name="range_Head" data="-20 45 -30 30 -30 30"/>
-    <numeric name="rangeframe_Head" data="0.02192468160760439 0.9977104819866423 -0.0639773590451121 -0.9997593787148191 0.02192468160760439 -0.0007021454008513587 0.0007021454008513587 0.0639773590451121 0.9979511032718231 0.008023339643716655 0.9994437490287968 -0.03237002545913271 -0.9999678040559682 0.008023339643716655 -0.0001298939810937569 0.0001298939810937569 0.03237002545913271 0.9994759449728287"/>
+    <numeric name="rangeframe_Head" data="0.02192468 0.99771048 -0.06397736 -0.99975938 0.02192468 -0.00070215 0.00070215 0.06397736 0.9979511 0.00802334 0.99944375 -0.03237003 -0.9999678 0.00802334 -0.00012989 0.00012989 0.03237003 0.99947594"/>
     <text name="rangekind_LeftShoulder" data="euler_xyz xyz"/>
     <numeric name="range_LeftShoulder" data="-5 5 -20 10 -5 20"/>
-    <numeric name="rangeframe_LeftShoulder" data="0.004943749250127684 0.999576709303977 -0.028669871998047096 -0.9999877770847527 0.004943749250127684 -7.088333122310596e-05 7.088333122310596e-05 0.028669871998047096 0.9995889322192242 0.9678261099324392 0.24710639905662002 -0.047445215547117836 -0.24891141623880697 0.9678261099324392 -0.03682020911175549 0.03682020911175549 0.047445215547117836 0.998194982817813"/>
+    <numeric name="rangeframe_LeftShoulder" data="0.00494375 0.99957671 -0.02866987 -0.99998778 0.00494375 -0.00007088 0.00007088 0.02866987 0.99958893 0.96782611 0.2471064 -0.04744522 -0.24891142 0.96782611 -0.03682021 0.03682021 0.04744522 0.99819498"/>
     <text name="rangekind_LeftArm" data="euler_xyz xyz"/>
     <numeric name="range_LeftArm" data="-104.328 136.1 -111.535 90 -90 129.615"/>
-    <numeric name="rangeframe_LeftArm" data="-0.23772302679428678 -0.9678261099324392 -0.08246443757647763 -0.8565721022032411 0.2489114162388069 -0.4520258185027841 0.45800872945707405 -0.03682020911175536 -0.8881848208239564 0 -1 0 -0.8660254037844387 0 -0.5 0.5 0 -0.8660254037844388"/>
+    <numeric name="rangeframe_LeftArm" data="-0.23772303 -0.96782611 -0.08246444 -0.8565721 0.24891142 -0.45202582 0.45800873 -0.03682021 -0.88818482 0 -1 0 -0.8660254 0 -0.5 0.5 0 -0.8660254"/>
     <text name="rangekind_LeftForeArm" data="euler_xyz xyz"/>
     <numeric name="range_LeftForeArm" data="-13.1538 170 -5.00006 5.00005 -5.00009 5.00009"/>
-    <numeric name="rangeframe_LeftForeArm" data="0 -1 0 -0.8660254037844387 0 -0.5 0.5 0 -0.8660254037844388 0 -1 0 -0.8660254037844387 0 -0.5 0.5 0 -0.8660254037844388"/>
+    <numeric name="rangeframe_LeftForeArm" data="0 -1 0 -0.8660254 0 -0.5 0.5 0 -0.8660254 0 -1 0 -0.8660254 0 -0.5 0.5 0 -0.8660254"/>
     <text name="rangekind_LeftHand" data="euler_xyz xyz"/>
     <numeric name="range_LeftHand" data="-118.895 152.011 -180 77.4444 -68.1762 142.398"/>
     <numeric name="rangeframe_LeftHand" data="0 -1 0 0 0 1 -1 0 0 0 -1 0 0 0 1 -1 0 0"/>
     <text name="rangekind_RightShoulder" data="euler_xyz xyz"/>
     <numeric name="range_RightShoulder" data="-5 5 -10 20 -20 5"/>
-    <numeric name="rangeframe_RightShoulder" data="0.004943749250127684 0.999576709303977 -0.028669871998047096 -0.9999877770847527 0.004943749250127684 -7.088333122310596e-05 7.088333122310596e-05 0.028669871998047096 0.9995889322192242 -0.9731739509444606 0.21142069292935223 -0.09074002316740476 -0.21821746621585686 -0.9731739509444606 0.07289443491433327 -0.07289443491433327 0.09074002316740476 0.9932032267134954"/>
+    <numeric name="rangeframe_RightShoulder" data="0.00494375 0.99957671 -0.02866987 -0.99998778 0.00494375 -0.00007088 0.00007088 0.02866987 0.99958893 -0.97317395 0.21142069 -0.09074002 -0.21821747 -0.97317395 0.07289443 -0.07289443 0.09074002 0.99320323"/>
     <text name="rangekind_RightArm" data="euler_xyz xyz"/>
     <numeric name="range_RightArm" data="-103.166 107.874 -90 92.3808 -131.706 90"/>
-    <numeric name="rangeframe_RightArm" data="0.22846570254623033 -0.9731739509444606 -0.027127181261715157 -0.8792405812763406 -0.21821746621585678 0.42345854304190633 -0.41801844815378664 -0.07289443491433313 -0.9055092370382647 0 -1 0 -0.8660254037844387 0 0.5 -0.5 0 -0.8660254037844388"/>
+    <numeric name="rangeframe_RightArm" data="0.2284657 -0.97317395 -0.02712718 -0.87924058 -0.21821747 0.42345854 -0.41801845 -0.07289443 -0.90550924 0 -1 0 -0.8660254 0 0.5 -0.5 0 -0.8660254"/>
     <text name="rangekind_RightForeArm" data="euler_xyz xyz"/>
     <numeric name="range_RightForeArm" data="-13.3665 170 -5.00005 5.00006 -5.00009 5.00009"/>
-    <numeric name="rangeframe_RightForeArm" data="0 -1 0 -0.8660254037844387 0 0.5 -0.5 0 -0.8660254037844388 0 -1 0 -0.8660254037844387 0 0.5 -0.5 0 -0.8660254037844388"/>
+    <numeric name="rangeframe_RightForeArm" data="0 -1 0 -0.8660254 0 0.5 -0.5 0 -0.8660254 0 -1 0 -0.8660254 0 0.5 -0.5 0 -0.8660254"/>
     <text name="rangekind_RightHand" data="euler_xyz xyz"/>
     <numeric name="range_RightHand" data="-109.03 90 -180 65.3531 -73.1293 80.9029"/>
     <numeric name="rangeframe_RightHand" data="0 -1 0 0 0 -1 1 0 0 0 -1 0 0 0 -1 1 0 0"/>

@@ -5,7 +5,7 @@
   <!-- Reference motion: mouse train split, 6618 frames (S1.txt, S3.txt, S4.txt). -->
   <compiler angle="radian" autolimits="true"/>
   <!-- Gravity along -up, in skeleton units per s^2 (1 unit = 0.001 m). -->
-  <option gravity="-211.95048337444527 -89.07492600633358 -9807.305575444987"/>
+  <option gravity="-211.95048 -89.07493 -9807.30558"/>
   <visual>
     <global offwidth="1280" offheight="720"/>
     <quality shadowsize="4096"/>
@@ -24,14 +24,14 @@
     </default>
   </default>
   <worldbody>
-    <light name="top" directional="true" diffuse=".6 .6 .6" pos="4.565945 1.918897 211.273955" dir="-0.021605554 -0.009080013 -0.999725339"/>
-    <light name="fill" directional="true" diffuse=".3 .3 .3" pos="-90.404577 1.734859 191.011039" dir="0.427784609 -0.008209165 -0.903843426" castshadow="false"/>
+    <light name="top" directional="true" diffuse=".6 .6 .6" pos="4.5659449 1.9188973 211.2739553" dir="-0.02160555 -0.00908001 -0.99972534"/>
+    <light name="fill" directional="true" diffuse=".3 .3 .3" pos="-90.404577 1.7348592 191.0110388" dir="0.42778461 -0.00820916 -0.90384343" castshadow="false"/>
     <!-- Floor: under the reference motion's lowest body points (5th percentile). -->
-    <geom name="floor" type="plane" size="528.3 528.3 5.283" pos="-18.847945 -7.921092 -872.126137" zaxis="0.021605554 0.009080013 0.999725339" material="grid"/>
+    <geom name="floor" type="plane" size="528.3 528.3 5.283" pos="-18.847945 -7.9210921 -872.1261366" zaxis="0.02160555 0.00908001 0.99972534" material="grid"/>
     <body name="mouse_0" childclass="body">
       <freejoint name="mouse_0"/>
-      <camera name="track" mode="trackcom" pos="2.282972 0.959449 105.636978" xyaxes="0.999766573 -0.000196225 -0.021604663 0 0.999958757 -0.009082133"/>
-      <geom name="mouse_0__mouse_1" class="mouse" fromto="5.2833000000000006 0 0 7.6076999999999995 0 0" size="5.283"/>
+      <camera name="track" mode="trackcom" pos="2.2829725 0.9594486 105.6369777" xyaxes="0.99976657 -0.00019622 -0.02160466 0 0.99995876 -0.00908213"/>
+      <geom name="mouse_0__mouse_1" class="mouse" fromto="5.2833 0 0 7.6077 0 0" size="5.283"/>
       <body name="mouse_1" pos="12.891 0 0">
         <!-- y -42.82 .. 52.76 (rotvec): the data -->
         <!-- z -49.15 .. 62.49 (rotvec): the data -->
@@ -46,7 +46,7 @@
             <!-- y -72.74 .. 93.85 (rotvec): the data -->
             <!-- z -69.51 .. 68.02 (rotvec): the data -->
             <joint name="mouse_3"/>
-            <geom name="mouse_3__mouse_4" class="mouse" fromto="7.924949999999999 0 0 9.05705 0 0" size="7.925"/>
+            <geom name="mouse_3__mouse_4" class="mouse" fromto="7.92495 0 0 9.05705 0 0" size="7.925"/>
             <body name="mouse_4" pos="16.982 0 0">
             </body>
           </body>
@@ -55,12 +55,12 @@
     </body>
   </worldbody>
   <keyframe>
-    <key name="neutral" qpos="-18.667846 -7.8454031 -863.79264 1 0 0 0 1 0 0 0 1 0 0 0 1 0 0 0"/>
+    <key name="neutral" qpos="-18.6678457 -7.8454031 -863.7926386 1 0 0 0 1 0 0 0 1 0 0 0 1 0 0 0"/>
   </keyframe>
   <custom>
     <numeric name="hmrsim_model_version" data="1"/>
-    <numeric name="up" data="0.021605553860799723 0.009080012844682323 0.9997253389852179"/>
-    <numeric name="floor" data="-872.3657414877977"/>
+    <numeric name="up" data="0.02160555 0.00908001 0.99972534"/>
+    <numeric name="floor" data="-872.3657415"/>
     <numeric name="size" data="52.833"/>
     <numeric name="meters_per_unit" data="0.001"/>
     <text name="species" data="mouse"/>

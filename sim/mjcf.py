@@ -455,9 +455,20 @@ def _up_axis(kind: str, positions: np.ndarray | None, neutral_pos: np.ndarray, s
         extent = np.ptp(neutral_pos, axis=0)
         return np.array([0.0, 1.0, 0.0]) if extent[1] >= 0.5 * size else np.eye(3)[2]
     flat = positions.reshape(-1, 3)
-    _, vecs = np.linalg.eigh(np.cov((flat - flat.mean(0)).T))
+    _, vecs = np.linalg.eigh(_covariance(flat))
     up = vecs[:, 0]
     return -up if up @ -flat.mean(0) < 0 else up
+
+
+def _covariance(points: np.ndarray) -> np.ndarray:
+    """The 3x3 covariance of ``points (N, 3)``, each entry an exactly rounded sum (``math.fsum``)
+    so that it does not depend on the BLAS kernel or thread count that ``np.cov`` would use."""
+    centred = points - np.array([math.fsum(c) / len(points) for c in points.T])
+    cov = np.empty((3, 3))
+    for a in range(3):
+        for b in range(a, 3):
+            cov[a, b] = cov[b, a] = math.fsum(centred[:, a] * centred[:, b]) / (len(points) - 1)
+    return cov
 
 
 def capsule_ends(positions: np.ndarray, capsules) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -535,17 +546,27 @@ def species_for(skeleton: Skeleton, reference_positions: np.ndarray | None = Non
 # ---------------------------------------------------------------------- XML writing
 
 
-def _num(x: float) -> str:
-    """Shortest round-trip text of a float (exact positions and rotations), tiny values as 0."""
-    x = float(x)
-    if abs(x) < 1e-12:
-        return "0"
-    text = repr(x)
-    return text[:-2] if text.endswith(".0") else text
+NUM_DIGITS = 9
+"""Precision of every position, rotation and size in a model file: each number is rounded to a
+fixed step, ``10**-(NUM_DIGITS - 1)`` of its scale (1 for quaternions, directions and rotation
+matrices; the skeleton's size for lengths). That keeps MuJoCo's joint positions within about 1e-8
+of the skeleton's size of the exact kinematics, and it makes the files byte-for-byte the same on
+any machine: the last bits of the computed numbers (BLAS kernels, thread counts, LAPACK's 3x3
+solvers) differ between machines, a step of 1e-8 of the scale does not (a step relative to each
+number would not do: a rotation entry of 1e-7 that is 0 up to rounding would print its noise)."""
 
 
-def _vec(v) -> str:
-    return " ".join(_num(x) for x in v)
+def _num(x: float, scale: float = 1.0) -> str:
+    """``x`` rounded to the step of :data:`NUM_DIGITS` digits of ``scale``, shortest text."""
+    decimals = max(NUM_DIGITS - 1 - math.floor(math.log10(scale)), 0)
+    text = f"{float(x):.{decimals}f}"
+    if "." in text:
+        text = text.rstrip("0").rstrip(".")
+    return "0" if text == "-0" else text
+
+
+def _vec(v, scale: float = 1.0) -> str:
+    return " ".join(_num(x, scale) for x in v)
 
 
 def _short(x: float, digits: int = 4) -> str:
@@ -661,7 +682,7 @@ def _write(
     note = ("fish: neutrally buoyant, none" if species.kind == "fish"
             else f"1 unit = {_short(mpu or 0.0, 6)} m")  # fmt: skip
     add(f"  <!-- Gravity along -up, in skeleton units per s^2 ({note}). -->")
-    add(f'  <option gravity="{_vec(-g * up)}"/>')
+    add(f'  <option gravity="{_vec(-g * up, max(g, 1.0))}"/>')
     add("  <visual>")
     add('    <global offwidth="1280" offheight="720"/>')
     add('    <quality shadowsize="4096"/>')
@@ -700,12 +721,12 @@ def _write(
     e1, e2 = _frame_for(up)
     add(
         f'    <light name="top" directional="true" diffuse=".6 .6 .6" '
-        f'pos="{_vec(np.round(up * 4 * S, 6))}" dir="{_vec(np.round(-up, 9))}"/>'
+        f'pos="{_vec(up * 4 * S, S)}" dir="{_vec(-up)}"/>'
     )
     fill = (up - 0.5 * e1) / np.linalg.norm(up - 0.5 * e1)
     add(
         f'    <light name="fill" directional="true" diffuse=".3 .3 .3" '
-        f'pos="{_vec(np.round(fill * 4 * S, 6))}" dir="{_vec(np.round(-fill, 9))}" '
+        f'pos="{_vec(fill * 4 * S, S)}" dir="{_vec(-fill)}" '
         'castshadow="false"/>'
     )
     where = ("where the neutral pose stands" if species.kind == "human" and not reference_label
@@ -713,8 +734,8 @@ def _write(
     add(f"    <!-- Floor: {where}. -->")
     add(
         f'    <geom name="floor" type="plane" size="{_short(10 * S)} {_short(10 * S)} '
-        f'{_short(S / 10)}" pos="{_vec(np.round(up * species.floor, 6))}" '
-        f'zaxis="{_vec(np.round(up, 9))}" material="grid"/>'
+        f'{_short(S / 10)}" pos="{_vec(up * species.floor, S)}" '
+        f'zaxis="{_vec(up)}" material="grid"/>'
     )
     lines.extend(_body_xml(sk, species, ranges, by_body, 0, "    ", e1, e2))
     add("  </worldbody>")
@@ -726,14 +747,14 @@ def _write(
         add("  </contact>")
     qpos = _neutral_qpos(sk, species, ball)
     add("  <keyframe>")
-    add(f'    <key name="neutral" qpos="{" ".join(_short(x, 8) for x in qpos)}"/>')
+    add(f'    <key name="neutral" qpos="{_vec(qpos[:3], S)} {_vec(qpos[3:])}"/>')
     add("  </keyframe>")
     add("  <custom>")
     add(f'    <numeric name="hmrsim_model_version" data="{MODEL_VERSION}"/>')
     add(f'    <numeric name="up" data="{_vec(up)}"/>')
-    add(f'    <numeric name="floor" data="{_num(species.floor)}"/>')
-    add(f'    <numeric name="size" data="{_num(S)}"/>')
-    add(f'    <numeric name="meters_per_unit" data="{_num(mpu or 0.0)}"/>')
+    add(f'    <numeric name="floor" data="{_num(species.floor, S)}"/>')
+    add(f'    <numeric name="size" data="{_num(S, S)}"/>')
+    add(f'    <numeric name="meters_per_unit" data="{_num(mpu or 0.0, mpu or 1.0)}"/>')
     add(f'    <text name="species" data="{species.kind}"/>')
     if species.feet:
         add(f'    <text name="feet" data="{_name(" ".join(species.feet))}"/>')
@@ -766,7 +787,7 @@ def _body_xml(
     if j == 0:
         attrs += ' childclass="body"'
     else:
-        attrs += f' pos="{_vec(sk.bone_t[j])}"'
+        attrs += f' pos="{_vec(sk.bone_t[j], sk.size)}"'
         if sk.dof[j] == 0:
             q = _quat(sk.rest_rotation[j])
             if not np.allclose(q, [1, 0, 0, 0], rtol=0, atol=1e-15):
@@ -782,8 +803,8 @@ def _body_xml(
             xy = np.array([1.0, 0.0, 0.0, 0.0, math.cos(a), -math.sin(a)])
         else:
             cam, xy = species.up * 2.0 * S, np.concatenate([e1, e2])  # from above
-        out.append(f'{inner}<camera name="track" mode="trackcom" pos="{_vec(np.round(cam, 6))}" '
-                   f'xyaxes="{_vec(np.round(xy, 9))}"/>')  # fmt: skip
+        out.append(f'{inner}<camera name="track" mode="trackcom" pos="{_vec(cam, S)}" '
+                   f'xyaxes="{_vec(xy)}"/>')  # fmt: skip
     elif sk.dof[j] > 0:
         r = ranges.get(name)
         if r is None:
@@ -807,9 +828,9 @@ def _body_xml(
         gname = f"{name}__{_name(sk.joint_names[c.child])}"
         t = np.asarray(sk.bone_t[c.child])
         if c.s0 < c.s1:
-            shape = f'fromto="{_vec(c.s0 * t)} {_vec(c.s1 * t)}"'
+            shape = f'fromto="{_vec(c.s0 * t, sk.size)} {_vec(c.s1 * t, sk.size)}"'
         else:
-            shape = f'type="sphere" pos="{_vec(c.s0 * t)}"'
+            shape = f'type="sphere" pos="{_vec(c.s0 * t, sk.size)}"'
         out.append(f'{inner}<geom name="{gname}" class="{seg}" {shape}{size}/>')
     for child in sk.children[j]:
         out.extend(_body_xml(sk, species, ranges, by_body, child, inner, e1, e2))
@@ -939,10 +960,12 @@ def ranges_from_model(model: mujoco.MjModel, skeleton: Skeleton) -> dict[str, Jo
         if data is None or frame is None or data.size != 6 or frame.size != 18:
             raise UserError(f"model of {skeleton.name!r}: malformed range data for joint {name}")
         box = data.reshape(3, 2) * _DEG
+        # The file holds P and Q at NUM_DIGITS digits: back to exact rotations, so that
+        # coordinates and their inverse map stay inverse to machine precision.
+        P, Q = Rotation.from_matrix(frame.reshape(2, 3, 3)).as_matrix()
         out[name] = JointRange(
             name, j, kind_name, tuple(a in checked_axes for a in "xyz"), box[:, 0].copy(),
-            box[:, 1].copy(), frame[:9].reshape(3, 3), frame[9:].reshape(3, 3),
-            ("", "", ""),
+            box[:, 1].copy(), P, Q, ("", "", ""),
         )  # fmt: skip
     return out
 

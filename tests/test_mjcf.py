@@ -3,7 +3,11 @@ ranges and contact exclusions are what the module promises, and any skeleton get
 
 from __future__ import annotations
 
+import os
+import platform
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import mujoco
@@ -33,6 +37,29 @@ def built(data_dir: Path, tmp_path_factory) -> Path:
 def test_committed_model_is_what_build_models_writes(built: Path, name: str) -> None:
     committed = (ROOT / "models_xml" / f"{name}.xml").read_bytes()
     assert (built / f"{name}.xml").read_bytes() == committed
+
+
+@pytest.mark.skipif(platform.machine() != "x86_64", reason="OpenBLAS kernel names are x86's")
+def test_build_models_is_the_same_with_other_blas_kernels(data_dir: Path, tmp_path: Path) -> None:
+    """Another machine's floating-point path: OpenBLAS's oldest x86 kernels, one thread. The last
+    bits of the computed numbers change; the files must not."""
+    env = dict(os.environ, OPENBLAS_CORETYPE="Prescott", OPENBLAS_NUM_THREADS="1")
+    command = [sys.executable, "-m", "sim.cli", "sim", "build-models", "--out", str(tmp_path)]
+    subprocess.run([*command, "--data-dir", str(data_dir)], env=env, check=True, cwd=ROOT,
+                   capture_output=True)  # fmt: skip
+    for name in skeletons.BUILTINS:
+        assert (tmp_path / f"{name}.xml").read_bytes() == (
+            ROOT / "models_xml" / f"{name}.xml"
+        ).read_bytes()
+
+
+@pytest.mark.parametrize("scale", [1.0, 1068.5, 0.05])
+def test_model_numbers_are_fixed_steps_of_their_scale(scale: float) -> None:
+    x = np.random.default_rng(0).normal(size=2000) * scale
+    text = [mjcf._num(v, scale) for v in x]
+    np.testing.assert_allclose([float(t) for t in text], x, rtol=0, atol=0.5e-8 * scale)
+    assert text == [mjcf._num(v * (1 + 4e-16), scale) for v in x]  # last bits do not show
+    assert mjcf._num(-1e-17) == "0" and mjcf._num(1.0) == "1" and mjcf._num(-2.5, 100) == "-2.5"
 
 
 def test_load_model_reads_the_installed_package_file() -> None:
@@ -115,8 +142,9 @@ def test_h36m_coordinates_match_cmu_through_the_retarget(data_dir: Path) -> None
     ch = rh.best_coordinates(poses.from_motion(h36m).rotations[:, rh.joints])
     for hname, cname in [("LeftForeArm", "lradius"), ("RightUpLeg", "rfemur"),
                          ("LeftArm", "lhumerus")]:  # fmt: skip
+        # Each model file holds its range frames to 1e-8 (mjcf.NUM_DIGITS).
         np.testing.assert_allclose(ch[:, rh.names.index(hname)], cc[:, rc.names.index(cname)],
-                                   atol=1e-9)  # fmt: skip
+                                   atol=2e-8)  # fmt: skip
 
 
 def test_euler_branches_are_the_same_rotation() -> None:
