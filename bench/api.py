@@ -24,19 +24,19 @@ from forecast.rollout import write_atomic
 RECORDINGS = {"cmu": "cmu_walking.npz", "fish": "fish_s6.npz", "mouse": "mouse_s2.npz"}
 
 
-def run(repeats: int = 50) -> dict:
-    torch.set_num_threads(1)
+def run(repeats: int = 50, threads: int = 1) -> dict:
+    torch.set_num_threads(threads)
     results = {}
     for name in shipped.checkpoint_names():
         species = name.split("_")[0]
         motion = load_path(shipped.data_path(RECORDINGS[species]))[0]
         fc = Forecaster.load(name)
         observed = motion.free[: fc.observed]
-        fc.predict(observed, seconds=0.4)  # warm-up
+        fc.predict(observed, seconds=0.4, threads=threads)  # warm-up
         times = []
         for _ in range(repeats):
             started = time.perf_counter()
-            rollout = fc.predict(observed, seconds=0.4)
+            rollout = fc.predict(observed, seconds=0.4, threads=threads)
             times.append(time.perf_counter() - started)
         results[name] = {
             "frames": len(rollout.predicted),
@@ -44,12 +44,12 @@ def run(repeats: int = 50) -> dict:
             "median_ms": 1000 * statistics.median(times),
             "min_ms": 1000 * min(times),
         }
-    return {"machine": platform.processor() or platform.machine(), "torch_threads": 1,
+    return {"machine": platform.processor() or platform.machine(), "torch_threads": threads,
             "repeats": repeats, "checkpoints": results}  # fmt: skip
 
 
 def format_table(result: dict) -> str:
-    lines = ["one 400 ms forecast, batch 1, 1 thread (this CPU)", "",
+    lines = [f"one 400 ms forecast, batch 1, {result['torch_threads']} thread(s) (this CPU)", "",
              f"{'checkpoint':<16}{'frames':>8}{'median ms':>12}{'min ms':>10}"]  # fmt: skip
     for name, r in result["checkpoints"].items():
         lines.append(f"{name:<16}{r['frames']:>8}{r['median_ms']:>12.2f}{r['min_ms']:>10.2f}")
@@ -61,9 +61,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--repeats", type=positive_int, default=50, help="timed forecasts per checkpoint (50)"
     )
+    parser.add_argument("--threads", type=positive_int, default=1,
+                        help="torch intra-op threads (default 1, as a forecast uses)")  # fmt: skip
     parser.add_argument("--json", help="write the result as JSON")
     args = parser.parse_args(argv)
-    result = run(args.repeats)
+    result = run(args.repeats, args.threads)
     print(format_table(result))
     if args.json:
         write_atomic(args.json, (json.dumps(result, indent=2) + "\n").encode())

@@ -10,6 +10,7 @@ BENCHMARKS = {
     "plausibility": ("bench.plausibility", "validity and speed of the plausibility score"),
     "render": ("bench.render", "time to render a 50 s forecast video"),
     "api": ("bench.api", "latency of one 400 ms forecast through the Python API"),
+    "threads": ("bench.threads", "each workload's default thread count against the best"),
 }
 
 

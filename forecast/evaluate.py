@@ -26,6 +26,8 @@ import numpy as np
 from tqdm import tqdm
 
 from forecast import datasets, kinematics, lie, metrics
+from forecast import threads as torch_threads
+from forecast.cli import add_threads_option
 from forecast.datasets.base import WindowSet
 from forecast.errors import UserError
 from forecast.forecaster import Forecaster
@@ -92,7 +94,9 @@ def positions_in_root_frame(positions: np.ndarray, skeleton: Skeleton) -> np.nda
     return np.einsum("...ji,...kj->...ki", R, rel)
 
 
-def evaluate_method(fc: Forecaster, ws: WindowSet, metric_names: tuple[str, ...], bar) -> dict:
+def evaluate_method(
+    fc: Forecaster, ws: WindowSet, metric_names: tuple[str, ...], bar, threads: int | None = None
+) -> dict:
     """Per-action per-frame errors ``{metric: {action: (T,) array}}``."""
     sk = fc.skeleton
     out: dict[str, dict[str, np.ndarray]] = {m: {} for m in metric_names}
@@ -103,7 +107,7 @@ def evaluate_method(fc: Forecaster, ws: WindowSet, metric_names: tuple[str, ...]
         )
         if fc.space == "positions":
             obs = obs.reshape(len(obs), obs.shape[1], -1)
-        pred = fc.forecast(obs, ws.predicted)
+        pred = fc.forecast(obs, ws.predicted, threads=threads)
         bar.update(len(windows))
         if fc.space == "lie":
             pred_full = kinematics.unpack(pred, sk)
@@ -145,8 +149,11 @@ def run(
     metric: str = "mae",
     observed: int = 50,
     progress: bool = True,
+    threads: int | None = None,
 ) -> dict:
-    """Evaluate and return ``{metric: report}`` where each report is the documented JSON."""
+    """Evaluate and return ``{metric: report}`` where each report is the documented JSON.
+    ``threads``: torch threads for the forecasts (default: the measured best, one)."""
+    threads = torch_threads.resolve(threads, "evaluate")
     names = METRICS if metric == "all" else (metric,)
     if any(m not in METRICS for m in names):
         raise UserError(f"unknown metric {metric!r}; choose mae, mje or all")
@@ -184,7 +191,7 @@ def run(
     total = len(ws.windows) * len(forecasters)
     with tqdm(total=total, desc="evaluate", unit="window", disable=not progress) as bar:
         for spec, fc in zip(specs, forecasters, strict=True):
-            errors = evaluate_method(fc, ws, names, bar)
+            errors = evaluate_method(fc, ws, names, bar, threads)
             for m in names:
                 table = {a: [float(v[i]) for i in frames] for a, v in errors[m].items()}
                 table["average"] = [
@@ -226,7 +233,7 @@ def format_table(report: dict, markdown: bool = False) -> str:
 def _handle(args: argparse.Namespace) -> int:
     reports = run(
         args.dataset, args.methods, data_dir=args.data_dir, protocol=args.protocol,
-        metric=args.metric, observed=args.observed, progress=not args.quiet,
+        metric=args.metric, observed=args.observed, progress=not args.quiet, threads=args.threads,
     )  # fmt: skip
     for report in reports.values():
         print(format_table(report))
@@ -279,4 +286,5 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--markdown", help="write the tables as Markdown")
     p.add_argument("--plot", help="write error-vs-horizon curves (PNG)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_threads_option(p, "evaluate")
     p.set_defaults(func=_handle)

@@ -17,6 +17,7 @@ import torch
 
 from forecast import models
 from forecast import skeleton as skeletons
+from forecast import threads as torch_threads
 from forecast.checkpoint import CheckpointError, load_weights, read_json
 from forecast.datasets.windows import Normalizer
 from forecast.errors import UserError
@@ -106,9 +107,13 @@ class Forecaster:
 
     # ------------------------------------------------------------------ use
 
-    def forecast(self, observed: np.ndarray, horizon: int) -> np.ndarray:
+    def forecast(
+        self, observed: np.ndarray, horizon: int, *, threads: int | None = None
+    ) -> np.ndarray:
         """Forecast ``horizon`` frames after ``observed`` (``(T_obs, D)`` or ``(B, T_obs, D)``
-        raw frames); returns raw frames of the same leading shape, float64."""
+        raw frames); returns raw frames of the same leading shape, float64. ``threads``: torch
+        threads for this call (default: one, the measured best for a forecast; see
+        :mod:`forecast.threads`)."""
         x = np.asarray(observed, dtype=np.float64)
         single = x.ndim == 2
         if single:
@@ -124,7 +129,7 @@ class Forecaster:
             raise UserError(f"{self.method}: horizon must be at least one frame")
         x = x[:, -self.observed :]
         norm = self.normalizer.normalize(x) if self.normalizer is not None else x
-        with torch.inference_mode():
+        with torch_threads.using(threads, "forecast"), torch.inference_mode():
             out = self.model(torch.as_tensor(norm, dtype=torch.float32), int(horizon))
         out = out.double().numpy()
         pred = self.normalizer.denormalize(out) if self.normalizer is not None else out
@@ -136,14 +141,17 @@ class Forecaster:
         seconds: float | None = None,
         frames: int | None = None,
         ground_truth: np.ndarray | None = None,
+        *,
+        threads: int | None = None,
     ) -> Rollout:
-        """A :class:`Rollout` of ``seconds`` (or ``frames``) after ``observed`` (``(T_obs, D)``)."""
+        """A :class:`Rollout` of ``seconds`` (or ``frames``) after ``observed`` (``(T_obs, D)``);
+        ``threads`` as for :meth:`forecast`."""
         if frames is None:
             if seconds is None:
                 raise UserError("give seconds or frames to forecast")
             frames = int(round(float(seconds) * self.fps))
         observed = np.asarray(observed, dtype=np.float64)
-        predicted = self.forecast(observed, frames)
+        predicted = self.forecast(observed, frames, threads=threads)
         return Rollout(
             skeleton=self.skeleton, fps=self.fps, observed=observed, predicted=predicted,
             method=self.method, ground_truth=ground_truth, space=self.space,

@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 from forecast import datasets
+from forecast.cli import add_threads_option
 from forecast.errors import UserError
 from forecast.forecaster import Forecaster, model_arrays
 from forecast.motion import Motion
@@ -47,7 +48,11 @@ def resolve_input(
 
 
 def forecast_motion(
-    fc: Forecaster, motion: Motion, start: int | None = None, seconds: float = 50.0
+    fc: Forecaster,
+    motion: Motion,
+    start: int | None = None,
+    seconds: float = 50.0,
+    threads: int | None = None,
 ) -> Rollout:
     """Observe the frames before ``start`` (default: the forecaster's observed length) and
     forecast ``seconds``; the ground truth is whatever of the recording follows."""
@@ -71,7 +76,8 @@ def forecast_motion(
     horizon = int(round(seconds * fc.fps))
     observed = frames[max(0, start - fc.observed) : start]
     truth = frames[start : start + horizon]
-    return fc.predict(observed, frames=horizon, ground_truth=truth if len(truth) else None)
+    truth = truth if len(truth) else None
+    return fc.predict(observed, frames=horizon, ground_truth=truth, threads=threads)
 
 
 def _handle(args: argparse.Namespace) -> int:
@@ -81,7 +87,7 @@ def _handle(args: argparse.Namespace) -> int:
     else:
         fc = Forecaster.load(args.model)
     started = time.perf_counter()
-    rollout = forecast_motion(fc, motion, args.start, args.seconds)
+    rollout = forecast_motion(fc, motion, args.start, args.seconds, args.threads)
     elapsed = time.perf_counter() - started
     rollout.save(args.output)
     gt = 0 if rollout.ground_truth is None else len(rollout.ground_truth)
@@ -123,4 +129,5 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--start", type=int, help="first forecast frame (default: after 50 observed)")
     p.add_argument("--seconds", type=float, default=50.0, help="forecast length (default 50)")
     p.add_argument("-o", "--output", required=True, help="Rollout file to write (.npz)")
+    add_threads_option(p, "forecast")
     p.set_defaults(func=_handle)

@@ -59,7 +59,7 @@ class TrainConfig:
     val_every: int = 250
     val_windows: int = 64
     checkpoint_every: int = 1000
-    threads: int = 0  # 0: leave torch's default
+    threads: int = 0  # 0: torch's own, one per core (forecast.threads)
 
     def __post_init__(self) -> None:
         at_least_one = ("iterations", "batch_size", "lr_decay_every", "observed", "horizon",
@@ -405,7 +405,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--dataset", required=True, help="dataset name (see 'hmrsim data info')")
+    p.add_argument("--dataset", required=True, help="dataset name (see 'hmrsim data list')")
     p.add_argument("--data-dir", help="folder with the dataset's files")
     p.add_argument("--model", required=True, help=f"one of: {', '.join(models.available())}")
     p.add_argument("--config", help="TOML file of settings")

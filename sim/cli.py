@@ -11,6 +11,7 @@ import warnings
 from importlib.metadata import PackageNotFoundError, version
 
 from forecast import cli as forecast_cli
+from forecast import threads
 from forecast.errors import UserError
 
 COMMAND_MODULES = ("sim.commands", "sim.render_commands", "sim.demo", "bench.commands")
@@ -59,6 +60,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 0
     try:
+        if getattr(args, "threads_workload", None):
+            threads.set_for_process(args.threads, args.threads_workload)
         result = args.func(args)
     except UserError as exc:
         print(f"hmrsim: error: {exc}", file=sys.stderr)

@@ -11,6 +11,7 @@ from tqdm import tqdm
 
 from forecast import rollout as rollouts
 from forecast import skeleton as skeletons
+from forecast.cli import add_threads_option
 from forecast.errors import UserError
 
 
@@ -96,6 +97,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="write the per-second timelines (PNG; one rollout only)")  # fmt: skip
     s.add_argument("--no-spectra", action="store_true",
                    help="skip the spectrum metric (the slowest part)")  # fmt: skip
+    add_threads_option(s, "score")
     s.set_defaults(func=_score)
 
 

@@ -18,12 +18,14 @@ from pathlib import Path
 import numpy as np
 
 from forecast import kinematics, metrics, shipped
+from forecast.cli import add_threads_option
 from forecast.datasets import load_path
 from forecast.errors import UserError
 from forecast.forecaster import Forecaster
 from forecast.rollout import write_atomic
 from sim import plausibility
 from sim.plots import plot_timeline
+from sim.report import PLAUSIBLE_SCORE
 from sim.video import render
 
 SPECIES = {
@@ -60,7 +62,13 @@ def _joint_error_1s(rollout) -> float | None:
 
 
 def run_species(
-    species: str, out: Path, seconds: float, video_seconds: float | None, size, progress: bool
+    species: str,
+    out: Path,
+    seconds: float,
+    video_seconds: float | None,
+    size,
+    progress: bool,
+    threads: int | None = None,
 ) -> dict:
     asset, prefix = SPECIES[species]
     motion = load_path(shipped.data_path(asset))[0]
@@ -70,7 +78,8 @@ def run_species(
         fc = _forecaster(prefix, method, motion)
         observed = motion.free[: fc.observed]
         started = time.perf_counter()
-        rollout = fc.predict(observed, seconds=seconds, ground_truth=motion.free[fc.observed :])
+        truth = motion.free[fc.observed :]
+        rollout = fc.predict(observed, seconds=seconds, ground_truth=truth, threads=threads)
         forecast_s = time.perf_counter() - started
         path = rollout.save(out / f"{species}_{method}.npz")
         report = plausibility.score(rollout)
@@ -80,6 +89,8 @@ def run_species(
             "rollout": path.name,
             "forecast_seconds": forecast_s,
             "naturalness": report.score,
+            "plausible_seconds": report.plausible_seconds,
+            "timeline_mean": report.timeline_mean,
             "joint_error_first_second": _joint_error_1s(rollout),
             "score_report": f"{species}_{method}_score.json",
             "score_plot": plot.name,
@@ -97,21 +108,53 @@ def summary_markdown(report: dict) -> str:
         "",
         f"Each forecast observes the first 50 frames of a real recording and runs "
         f"{report['seconds']:g} s. Naturalness: the plausibility score (0-100, "
-        "docs/plausibility.md) against the shipped statistics of real motion; joint error: mean "
-        "over the first second against the recording (root frame fixed; the recording's unit).",
+        "docs/plausibility.md) against the shipped statistics of real motion. It scores the "
+        "whole forecast at once, so a fault anywhere in it counts against all of it; the "
+        "timeline scores each second on its own, and its mean is higher wherever faults are "
+        "confined to some seconds. Plausible for: seconds until the timeline first falls below "
+        f"{PLAUSIBLE_SCORE:g}. Joint error: mean over the first second against the recording "
+        "(root frame fixed; the recording's unit).",
         "",
-        "| species | method | naturalness | joint error, first second | video |",
-        "|---|---|---|---|---|",
+        "| species | method | naturalness | plausible for | timeline mean | joint error, first "
+        "second | video |",
+        "|---|---|---|---|---|---|---|",
     ]
     for species, r in report["species"].items():
         for method, m in r["methods"].items():
             err = m["joint_error_first_second"]
             err_text = "n/a" if err is None else f"{err:.1f}"
             lines.append(
-                f"| {species} | {method} | {m['naturalness']:.1f} | {err_text} | {r['video']} |"
+                f"| {species} | {method} | {m['naturalness']:.1f} | "
+                f"{_seconds(m['plausible_seconds'])} | {_value(m['timeline_mean'])} | "
+                f"{err_text} | {r['video']} |"
             )
+    lines.append("")
+    for species, r in report["species"].items():
+        lines += [f"- {line}" for line in _below_zero_velocity(species, r["methods"])]
     lines += ["", f"Total time: {report['elapsed_seconds']:.0f} s."]
     return "\n".join(lines) + "\n"
+
+
+def _below_zero_velocity(species: str, methods: dict) -> list[str]:
+    """A plain sentence for every learned model that is less natural than a frozen pose."""
+    frozen = methods.get("zero_velocity", {}).get("naturalness")
+    if frozen is None:
+        return []
+    return [
+        f"{species}: {method} scores below zero-velocity ({m['naturalness']:.1f} against "
+        f"{frozen:.1f}): over the whole forecast it is less natural than holding the last "
+        "observed pose."
+        for method, m in methods.items()
+        if method != "zero_velocity" and m["naturalness"] < frozen
+    ]
+
+
+def _seconds(x: float | None) -> str:
+    return "n/a" if x is None else f"{x:g} s"
+
+
+def _value(x: float | None) -> str:
+    return "n/a" if x is None else f"{x:.1f}"
 
 
 def run(
@@ -121,6 +164,7 @@ def run(
     video_seconds: float | None = 20.0,
     size: tuple[int, int] = (320, 240),
     progress: bool = True,
+    threads: int | None = None,
 ) -> dict:
     for sp in species:
         if sp not in SPECIES:
@@ -132,7 +176,9 @@ def run(
     started = time.perf_counter()
     report = {"seconds": seconds, "species": {}}
     for sp in species:
-        report["species"][sp] = run_species(sp, out, seconds, video_seconds, size, progress)
+        report["species"][sp] = run_species(
+            sp, out, seconds, video_seconds, size, progress, threads
+        )
     report["elapsed_seconds"] = time.perf_counter() - started
     write_atomic(out / "report.json", (json.dumps(report, indent=2) + "\n").encode())
     write_atomic(out / "summary.md", summary_markdown(report).encode())
@@ -148,7 +194,7 @@ def _handle(args: argparse.Namespace) -> int:
         raise UserError(f"--size {args.size!r}: expected WIDTHxHEIGHT") from None
     video_seconds = None if args.video_seconds <= 0 else args.video_seconds
     progress = not args.quiet and sys.stderr.isatty()  # no bar noise in logs
-    report = run(args.out, species, args.seconds, video_seconds, size, progress)
+    report = run(args.out, species, args.seconds, video_seconds, size, progress, args.threads)
     print(summary_markdown(report))
     print(f"wrote {Path(args.out).resolve()}: report.json, summary.md, rollouts, scores, videos")
     return 0
@@ -171,4 +217,5 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="length of each video (default 20; 0: the whole forecast)")  # fmt: skip
     p.add_argument("--size", default="320x240", help="video size (default 320x240)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    add_threads_option(p, "forecast")
     p.set_defaults(func=_handle)

@@ -5,10 +5,12 @@ side); the work is :func:`sim.video.render`, imported only when the command runs
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import time
 from pathlib import Path
 
+from forecast.cli import add_threads_option
 from forecast.errors import UserError
 
 
@@ -32,6 +34,8 @@ def _handle(args: argparse.Namespace) -> int:
             f"-o {out}: unknown video format {out.suffix or '(none)'!r}; use .mp4 or .gif"
         )
     items = [rollouts.load(p) for p in args.rollouts]
+    if args.threads is not None:
+        os.environ["LP_NUM_THREADS"] = str(args.threads)  # read when the GL context opens
     started = time.perf_counter()
     timings: dict = {}
     path = video.render(
@@ -72,4 +76,5 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--shadows", action="store_true", help="cast shadows (slower)")
     p.add_argument("--reflections", action="store_true", help="reflect the bodies in the floor")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar or summary line")
+    add_threads_option(p, "render", also=", and Mesa's software rasterizer's (LP_NUM_THREADS)")
     p.set_defaults(func=_handle)

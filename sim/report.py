@@ -12,6 +12,15 @@ import numpy as np
 
 from forecast.rollout import write_atomic
 
+PLAUSIBLE_SCORE = 50.0
+"""A second of forecast is plausible while its own score (the timeline's) is at least this."""
+
+OVERALL_VS_TIMELINE = (
+    "the overall score rates the whole forecast at once, so a fault anywhere counts against all "
+    "of it; the timeline rates each second on its own, so its mean is higher where faults are "
+    "confined to some seconds"
+)
+
 
 @dataclass
 class Report:
@@ -19,9 +28,24 @@ class Report:
 
     data: dict
 
+    def __post_init__(self) -> None:
+        per_second = self.data.get("timeline", {}).get("score")
+        if per_second is not None:
+            self.data["plausible_seconds"] = plausible_seconds(per_second)
+
     @property
     def score(self) -> float:
         return float(self.data["score"])
+
+    @property
+    def plausible_seconds(self) -> float | None:
+        """Seconds of forecast until the timeline first falls below :data:`PLAUSIBLE_SCORE`."""
+        return self.data.get("plausible_seconds")
+
+    @property
+    def timeline_mean(self) -> float | None:
+        sc = self.data.get("timeline", {}).get("score")
+        return float(np.mean(sc)) if sc else None
 
     def to_json(self) -> str:
         return json.dumps(json_safe(self.data), indent=2, allow_nan=False) + "\n"
@@ -47,9 +71,11 @@ class Report:
         if d.get("timeline", {}).get("score"):
             sc = d["timeline"]["score"]
             lines.append(
-                f"  per-second score: first {sc[0]:.1f}, last {sc[-1]:.1f}, min {min(sc):.1f} "
-                f"({len(sc)} s)"
+                f"  per-second score: first {sc[0]:.1f}, last {sc[-1]:.1f}, min {min(sc):.1f}, "
+                f"mean {self.timeline_mean:.1f} ({len(sc)} s); plausible (>= "
+                f"{PLAUSIBLE_SCORE:g}) for {self.plausible_seconds:g} s"
             )
+            lines.append(f"  ({OVERALL_VS_TIMELINE})")
         if "versus_ground_truth" in d:
             v = d["versus_ground_truth"]
             w = v["mean"]
@@ -76,12 +102,15 @@ def mean_scores(reports: list[Report]) -> dict[str, dict[str, float]]:
 def summary_table(names: list[str], reports: list[Report]) -> str:
     """One line per rollout (naturalness, worst second, NPSS against ground truth where there is
     one), then the mean score per method."""
-    rows = [("rollout", "method", "skeleton", "naturalness", "worst second", "NPSS (mean/s)")]
+    rows = [("rollout", "method", "skeleton", "naturalness", "plausible for", "worst second",
+             "NPSS (mean/s)")]  # fmt: skip
     for name, r in zip(names, reports, strict=True):
         d = r.data
         worst = d.get("timeline", {}).get("score")
         npss = d.get("versus_ground_truth", {}).get("mean", {}).get("npss")
+        good = r.plausible_seconds
         rows.append((name, d["method"], d["skeleton"], f"{r.score:.1f}",
+                     "-" if good is None else f"{good:g} s",
                      f"{min(worst):.1f}" if worst else "-", _fmt(npss)))  # fmt: skip
     widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
     lines = ["  ".join(c.ljust(w) if i < 3 else c.rjust(w) for i, (c, w) in
@@ -108,6 +137,15 @@ def reports_json(names: list[str], reports: list[Report]) -> str:
         "mean_score": mean_scores(reports),
     }
     return json.dumps(json_safe(data), indent=2, allow_nan=False) + "\n"
+
+
+def plausible_seconds(per_second: list[float]) -> float:
+    """Whole seconds before the first one scored below :data:`PLAUSIBLE_SCORE` (all of them if
+    none is)."""
+    for k, value in enumerate(per_second):
+        if value < PLAUSIBLE_SCORE:
+            return float(k)
+    return float(len(per_second))
 
 
 def _fmt(x) -> str:

@@ -48,7 +48,10 @@ def test_demo_runs_on_shipped_data_only(tmp_path, monkeypatch, capsys):
         assert 0 <= m["naturalness"] <= 100
         assert (out / m["rollout"]).is_file() and (out / m["score_plot"]).is_file()
     assert (out / "mouse.mp4").stat().st_size > 0
-    assert "| mouse | hmr |" in (out / "summary.md").read_text()
+    summary = (out / "summary.md").read_text()
+    assert "| mouse | hmr |" in summary and "plausible for" in summary
+    for m in methods.values():
+        assert 0 <= m["plausible_seconds"] <= 4
     assert main(["demo", "--out", str(out), "--size", "big"]) == 2
 
 

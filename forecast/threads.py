@@ -1,0 +1,70 @@
+"""How many intra-op threads torch uses, chosen per workload.
+
+torch's own default is one thread per core. That suits large batched products, but a batch-1
+forecast is a chain of small matrix products, one per frame, where a second thread only adds a
+hand-over per product and, when another process holds the other core, waits for it: a 50 s HMR
+forecast took 0.6 s on one thread and 5.4 s on torch's default two on a shared 2-core machine.
+The defaults below are the measured best per workload (``hmrsim bench threads``, the table in
+``docs/choices.md``); every command takes ``--threads`` and the Python API ``threads=``.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+import torch
+
+from forecast.errors import UserError
+
+CORES = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+# None: one thread per available core.
+DEFAULTS: dict[str, int | None] = {
+    "forecast": 1,  # batch-1 recurrent inference (predict, the API, demo, render's forecasts)
+    "score": 1,  # MuJoCo and small numpy arrays; torch only in the kinematics (one thread anyway)
+    "render": 1,  # driving the model; Mesa's rasterizer has its own threads (LP_NUM_THREADS)
+    "evaluate": 1,  # batched test windows: a few hundred frames at once are still small products
+    # Batches of 16 windows: on an idle machine two threads trained 1.8x faster than one; on a
+    # shared one, seven times slower (`--set threads=1` there). torch's own default.
+    "train": None,
+}
+
+
+def default(workload: str) -> int:
+    """The default thread count of ``workload`` on this machine."""
+    if workload not in DEFAULTS:
+        raise ValueError(f"unknown workload {workload!r} (known: {', '.join(DEFAULTS)})")
+    n = DEFAULTS[workload]
+    return CORES if n is None else n
+
+
+def resolve(threads: int | None, workload: str) -> int:
+    """``threads`` if given (validated), else the workload's default."""
+    if threads is None:
+        return default(workload)
+    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+        raise UserError(f"threads={threads!r}: must be a whole number of at least 1")
+    return threads
+
+
+@contextmanager
+def using(threads: int | None, workload: str) -> Iterator[int]:
+    """Run the block with ``threads`` torch threads (default: the workload's), then restore."""
+    n = resolve(threads, workload)
+    before = torch.get_num_threads()
+    if n != before:
+        torch.set_num_threads(n)
+    try:
+        yield n
+    finally:
+        if torch.get_num_threads() != before:
+            torch.set_num_threads(before)
+
+
+def set_for_process(threads: int | None, workload: str) -> int:
+    """Set torch's threads for the rest of this process (a command's whole run)."""
+    n = resolve(threads, workload)
+    torch.set_num_threads(n)
+    return n
