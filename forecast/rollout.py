@@ -1,4 +1,4 @@
-"""The Rollout file: the one thing the simulator needs from a forecast (DESIGN.md section 7).
+"""The Rollout file: the one thing the simulator needs from a forecast (docs/design.md section 7).
 
 A ``.npz`` with
 

@@ -1,6 +1,6 @@
 """``hmrsim train``: fit a forecaster on a dataset's training split.
 
-Paper defaults (section 4 of DESIGN.md): Adam, learning rate 1e-3 decayed x0.9 every 10k
+Paper defaults (docs/design.md section 4): Adam, learning rate 1e-3 decayed x0.9 every 10k
 iterations, batch 16, gradient-norm clip 5, 50 observed -> 10 predicted frames, the chain loss.
 Validation windows come from a held-out part of the training split, never from the test split; the
 weights with the lowest validation loss are kept as ``best.pt``. Seeded and deterministic on CPU:

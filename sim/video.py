@@ -1,7 +1,7 @@
 """Videos of rollouts: the ground truth and one or more forecasts side by side in one MuJoCo scene.
 
 :func:`render` turns Rollout files into an ``.mp4`` (H.264, yuv420p) or an animated ``.gif``
-(DESIGN.md section 6):
+(docs/design.md section 6):
 
 * one offscreen :class:`mujoco.Renderer`, ``MUJOCO_GL=egl`` unless the user chose a backend
   (Mesa's llvmpipe on a machine without a GPU), OSMesa as the fallback; neither working is one

@@ -194,7 +194,7 @@ def _lstm_cell(cell: torch.nn.LSTMCell, x, h, c):
 
 
 def reference_hmr(model: HMR, observed: torch.Tensor, horizon: int):
-    """DESIGN.md section 4 with a Python loop over sequences, frames and named gates."""
+    """docs/design.md section 4 with a Python loop over sequences, frames and named gates."""
     cfg = model.config
     size, k = cfg.hidden, cfg.window // 2
     offsets = list(range(-k, k + 1))

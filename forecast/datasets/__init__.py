@@ -1,4 +1,4 @@
-"""Datasets, test protocols and training windows (DESIGN.md sections 2 and 5).
+"""Datasets, test protocols and training windows (docs/design.md sections 2 and 5).
 
 Every dataset is registered by name::
 

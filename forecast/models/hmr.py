@@ -1,7 +1,7 @@
 """HMR: hierarchical motion recurrent network.
 
 Liu, Wu, et al., "Towards Natural and Accurate Future Motion Prediction of Humans and Animals",
-CVPR 2019, section 3.2, as reconstructed in DESIGN.md section 4 (the paper gives the cell
+CVPR 2019, section 3.2, as reconstructed in docs/design.md section 4 (the paper gives the cell
 equations only inside its Fig. 3; the state hierarchy follows the Sentence-State LSTM of Zhang et
 al., ACL 2018).
 
@@ -23,7 +23,7 @@ Decoder: 2-layer LSTM; both cells start at mean_j c_j, layer 1's hidden state at
 layer 2's at (sum_j h_j + g) / t; y = Linear(h2) + input (it predicts velocities); fed its own
 prediction at every step, in training too.
 
-Choices where the paper is silent (documented in DESIGN.md where it already decides):
+Choices where the paper is silent (documented in docs/design.md where it already decides):
 - Gate normalisation (`normalise_gates`, default True): the gates competing for one cell go
   through a softmax across gates, element-wise per hidden unit, as in the Sentence-State LSTM:
   {neighbours, f, q, i} for a frame cell and {fg, f_1..f_{t-1}} for the sequence cell. Without it
