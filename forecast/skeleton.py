@@ -7,10 +7,11 @@ parent joint to joint ``j`` in the parent's rotation frame at rest, as in the ex
 
 Bone-aligned frames (docs/design.md section 3): frame ``j`` sits at joint ``j``; its x-axis points
 along the bone to joint ``j``'s *primary child* (the child with a non-zero offset heading the
-largest subtree), or along the incoming bone for a leaf. ``align[j]`` is the constant rotation
-from joint ``j``'s exp-map frame to its bone frame, and ``bone_t[j]`` the constant position of joint ``j`` in
-its parent's bone frame: ``(l_j, 0, 0)`` for a primary child, the rest offset re-expressed for the
-other children of a branching joint. Bone lengths never change because ``bone_t`` is constant.
+largest subtree), or along the incoming bone for a leaf. ``align[j]`` is the constant rotation from
+joint ``j``'s exp-map frame to its bone frame, and ``bone_t[j]`` the constant position of joint
+``j`` in its parent's bone frame: ``(l_j, 0, 0)`` for a primary child, the rest offset re-expressed
+for the other children of a branching joint. Bone lengths never change because ``bone_t`` is
+constant.
 
 Degrees of freedom per joint: 6 for the root (rotation and position), 3 for a ball joint, 2 for a
 bone of a position-derived chain (fish, mouse: the twist about the bone cannot be seen, it is 0),
