@@ -25,17 +25,16 @@ from __future__ import annotations
 
 import io
 import json
-import os
-import tempfile
-import zipfile
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from forecast import kinematics
+from forecast import fileio, kinematics
 from forecast import skeleton as skeletons
 from forecast.errors import DataError, UserError
+from forecast.fileio import write_atomic
 from forecast.skeleton import Skeleton
 
 FORMAT_VERSION = 1
@@ -61,24 +60,25 @@ class Rollout:
             value = getattr(self, name)
             if value is None:
                 continue
-            value = np.asarray(value, dtype=np.float64)
-            if value.ndim != 2 or value.shape[1] != D:
+            value = fileio.frames(value, f"rollout: {name}")
+            if value.shape[1] != D:
                 raise UserError(
                     f"rollout: {name} has shape {value.shape}, expected (T, {D}) for "
                     f"skeleton {self.skeleton.name!r} in the {self.space} space"
                 )
-            if not np.all(np.isfinite(value)):
-                raise UserError(f"rollout: {name} contains NaN or inf")
             object.__setattr__(self, name, value)
         if self.ground_truth is not None and len(self.ground_truth) > len(self.predicted):
             object.__setattr__(self, "ground_truth", self.ground_truth[: len(self.predicted)])
         if self.root is not None:
-            root = np.asarray(self.root, dtype=np.float64)
+            root = fileio.frames(self.root, "rollout: root")
             if root.shape != (len(self.observed) + len(self.predicted), 3):
-                raise UserError(f"rollout: root trajectory has shape {root.shape}")
+                raise UserError(
+                    f"rollout: root trajectory has shape {root.shape}, expected "
+                    f"({len(self.observed) + len(self.predicted)}, 3)"
+                )
             object.__setattr__(self, "root", root)
-        if not self.fps > 0:
-            raise UserError("rollout: fps must be positive")
+        if not (self.fps > 0 and math.isfinite(self.fps)):
+            raise UserError(f"rollout: fps must be a positive number, got {self.fps}")
 
     @property
     def dim(self) -> int:
@@ -120,66 +120,42 @@ def _same(a: Skeleton, b: Skeleton) -> bool:
     return a.parents == b.parents and a.dof == b.dof and np.array_equal(a.offsets, b.offsets)
 
 
-def write_atomic(path: str | Path, data: bytes) -> Path:
-    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        # mkstemp creates 0600 files; give the result the permissions a plain open() would.
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
-
-
 def resolve_skeleton(value: str) -> Skeleton:
     """A built-in skeleton name, or the JSON of an inline definition."""
     value = value.strip()
     if value.startswith("{"):
         try:
-            return skeletons.from_dict(json.loads(value))
-        except json.JSONDecodeError as exc:
-            raise UserError(f"inline skeleton is not valid JSON: {exc}") from None
+            definition = json.loads(value)
+        except (json.JSONDecodeError, RecursionError) as exc:
+            reason = "nested too deeply" if isinstance(exc, RecursionError) else str(exc)
+            raise UserError(f"inline skeleton is not valid JSON: {reason}") from None
+        return skeletons.from_dict(definition)
     return skeletons.get(value)
 
 
 def load(path: str | Path) -> Rollout:
     """Read and validate a Rollout file; every problem is one :class:`UserError` naming it."""
     path = Path(path)
-    if not path.is_file():
-        raise UserError(f"{path}: no such rollout file")
-    if not zipfile.is_zipfile(path):
-        raise DataError(f"{path}: not an .npz archive (a Rollout file is written by numpy.savez)")
-    try:
-        with np.load(path, allow_pickle=False) as f:
-            data = {k: f[k] for k in f.files}
-    except (OSError, ValueError, EOFError) as exc:
-        raise DataError(f"{path}: not a readable .npz rollout ({exc})") from None
+    data = fileio.read_npz(path, "rollout file")
     missing = [k for k in ("skeleton", "fps", "observed", "predicted") if k not in data]
     if missing:
         raise DataError(f"{path}: rollout lacks {', '.join(missing)}")
-    version = int(data.get("format_version", FORMAT_VERSION))
-    if version > FORMAT_VERSION:
-        raise DataError(f"{path}: rollout format {version} is newer than this hmrsim reads")
+    where = str(path)
+    if "format_version" in data:
+        version = fileio.number(data, "format_version", where, integer=True)
+        if version > FORMAT_VERSION:
+            raise DataError(f"{path}: rollout format {version} is newer than this hmrsim reads")
     try:
         return Rollout(
-            skeleton=resolve_skeleton(str(data["skeleton"])),
-            fps=float(data["fps"]),
+            skeleton=resolve_skeleton(fileio.text(data, "skeleton", where)),
+            fps=fileio.number(data, "fps", where),
             observed=data["observed"],
             predicted=data["predicted"],
-            method=str(data.get("method", "unknown")),
+            method=fileio.text(data, "method", where, default="unknown"),
             ground_truth=data.get("ground_truth"),
-            space=str(data.get("space", "lie")),
+            space=fileio.text(data, "space", where, default="lie"),
             root=data.get("root"),
         )
     except UserError as exc:
-        raise DataError(f"{path}: {exc}") from None
+        message = str(exc)
+        raise DataError(message if message.startswith(where) else f"{where}: {message}") from None

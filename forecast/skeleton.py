@@ -20,6 +20,7 @@ bone of a position-derived chain (fish, mouse: the twist about the bone cannot b
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -250,18 +251,54 @@ class Skeleton:
 
 
 def from_dict(d: dict) -> Skeleton:
-    try:
-        return Skeleton(
-            name=str(d["name"]),
-            joint_names=tuple(d["joint_names"]),
-            parents=tuple(d["parents"]),
-            offsets=np.asarray(d["offsets"], dtype=np.float64),
-            dof=tuple(d["dof"]),
-            units=str(d.get("units", "")),
-            fps=float(d.get("fps", 25.0)),
-        )
-    except (KeyError, TypeError) as exc:
-        raise SkeletonError(f"incomplete skeleton definition: {exc}") from None
+    """A skeleton from :meth:`Skeleton.to_dict`'s form (e.g. parsed JSON), every field checked."""
+    if not isinstance(d, dict):
+        raise SkeletonError(f"a skeleton definition must be an object, got {type(d).__name__}")
+    missing = [k for k in ("name", "joint_names", "parents", "offsets", "dof") if k not in d]
+    if missing:
+        raise SkeletonError(f"incomplete skeleton definition: no {', '.join(missing)}")
+    name = d["name"]
+    if not isinstance(name, str):
+        raise SkeletonError("skeleton definition: 'name' must be a string")
+    label = f"skeleton {name!r}"
+
+    def whole_numbers(key: str) -> tuple[int, ...]:
+        v = d[key]
+        if not isinstance(v, list | tuple) or not all(_is_int(x) for x in v):
+            raise SkeletonError(f"{label}: '{key}' must be a list of whole numbers")
+        return tuple(v)
+
+    names = d["joint_names"]
+    if not isinstance(names, list | tuple) or not all(isinstance(x, str) for x in names):
+        raise SkeletonError(f"{label}: 'joint_names' must be a list of strings")
+    rows = d["offsets"]
+    ok = isinstance(rows, list | tuple) and all(
+        isinstance(r, list | tuple) and len(r) == 3 and all(_is_real(x) for x in r) for r in rows
+    )
+    if not ok:
+        raise SkeletonError(f"{label}: 'offsets' must be a list of [x, y, z] numbers per joint")
+    units, fps = d.get("units", ""), d.get("fps", 25.0)
+    if not isinstance(units, str):
+        raise SkeletonError(f"{label}: 'units' must be a string")
+    if not _is_real(fps) or not (math.isfinite(fps) and fps > 0):
+        raise SkeletonError(f"{label}: 'fps' must be a positive number, got {fps!r}")
+    return Skeleton(
+        name=name,
+        joint_names=tuple(names),
+        parents=tuple(int(p) for p in whole_numbers("parents")),
+        offsets=np.array(rows, dtype=np.float64).reshape(-1, 3),
+        dof=tuple(int(k) for k in whole_numbers("dof")),
+        units=units,
+        fps=float(fps),
+    )
+
+
+def _is_int(x) -> bool:
+    return isinstance(x, int | np.integer) and not isinstance(x, bool)
+
+
+def _is_real(x) -> bool:
+    return isinstance(x, int | float | np.integer | np.floating) and not isinstance(x, bool)
 
 
 def chain(

@@ -92,7 +92,7 @@ def test_npz_shape_and_key_problems(tmp_path):
     with pytest.raises(DataError, match=r"d.npz: sequence 0 has no 'skeleton'"):
         datasets.load_npz(tmp_path / "d.npz")
     (tmp_path / "e.npz").write_text("not a zip")
-    with pytest.raises(DataError, match=r"e.npz: not a readable .npz"):
+    with pytest.raises(DataError, match=r"e.npz: not an .npz archive"):
         datasets.load_npz(tmp_path / "e.npz")
 
 

@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from forecast import fileio
 from forecast import skeleton as skeletons
 from forecast.errors import DataError, UserError
 from forecast.motion import Motion
@@ -79,8 +80,16 @@ def skeleton_from_parents(
     )  # fmt: skip
 
 
-def _text(data: dict, key: str, default: str = "") -> str:
-    return str(data[key]) if key in data else default
+def _parents(data: dict, where: str) -> tuple[int, ...]:
+    value = np.asarray(data["parents"])
+    if value.ndim != 1 or value.dtype.kind not in "iu":
+        raise DataError(f"{where}: 'parents' must be a list of whole numbers, got {value.dtype} "
+                        f"of shape {value.shape}")  # fmt: skip
+    return tuple(int(p) for p in value)
+
+
+def _joint_names(data: dict, where: str) -> list[str] | None:
+    return fileio.texts(data, "joint_names", where) if "joint_names" in data else None
 
 
 def _skeleton_value(sk: Skeleton) -> str:
@@ -99,49 +108,42 @@ def load_npz(path: str | Path) -> list[Motion]:
     """Every sequence of an hmrsim ``.npz`` (module docstring); problems are a
     :class:`DataError` naming the file and the key."""
     path = Path(path)
-    if not path.is_file():
-        raise DataError(f"{path}: no such file")
-    try:
-        with np.load(path, allow_pickle=False) as f:
-            data = {k: f[k] for k in f.files}
-    except (OSError, ValueError, EOFError) as exc:
-        raise DataError(f"{path}: not a readable .npz file ({exc})") from None
-    version = int(data["format_version"]) if "format_version" in data else FORMAT_VERSION
-    if version > FORMAT_VERSION:
-        raise DataError(f"{path}: format {version} is newer than this hmrsim reads")
+    where = str(path)
+    data = fileio.read_npz(path, "motion file")
+    if "format_version" in data:
+        version = fileio.number(data, "format_version", where, integer=True)
+        if version > FORMAT_VERSION:
+            raise DataError(f"{path}: format {version} is newer than this hmrsim reads")
     if "fps" not in data:
         raise DataError(f"{path}: no 'fps'")
     if "num_sequences" in data:
-        n = int(data["num_sequences"])
+        n = fileio.number(data, "num_sequences", where, integer=True)
+        # Each sequence is an array of its own: more than the archive holds cannot be true.
+        if not 1 <= n <= len(data):
+            raise DataError(
+                f"{path}: 'num_sequences' is {n}, but the file holds {len(data)} arrays"
+            )
         keys = [(f"expmap_{i}", f"positions_{i}", f"skeleton_{i}", f"fps_{i}") for i in range(n)]
     else:
         n = 1
         keys = [("expmap", "positions", "skeleton", "fps")]
-    names = [str(s) for s in data["names"]] if "names" in data else None
-    actions = [str(s) for s in data["actions"]] if "actions" in data else None
-    splits = [str(s) for s in data["splits"]] if "splits" in data else None
-    for what, arr in (("names", names), ("actions", actions), ("splits", splits)):
+    lists = {k: fileio.texts(data, k, where) if k in data else None
+             for k in ("names", "actions", "splits")}  # fmt: skip
+    for what, arr in lists.items():
         if arr is not None and len(arr) != n:
             raise DataError(f"{path}: '{what}' has {len(arr)} entries for {n} sequences")
+    names, actions, splits = lists["names"], lists["actions"], lists["splits"]
     out = []
     for i, (k_exp, k_pos, k_sk, k_fps) in enumerate(keys):
-        fps = float(data[k_fps]) if k_fps in data else float(data["fps"])
+        fps = fileio.number(data, k_fps if k_fps in data else "fps", where)
         fallback = path.stem if n == 1 else f"{path.stem}_{i}"
-        name = names[i] if names else _text(data, "name", fallback)
-        action = actions[i] if actions else _text(data, "action", name)
-        sk_text = _text(data, k_sk, _text(data, "skeleton"))
+        name = names[i] if names else fileio.text(data, "name", where, fallback)
+        action = actions[i] if actions else fileio.text(data, "action", where, name)
+        sk_text = fileio.text(data, k_sk, where, fileio.text(data, "skeleton", where, ""))
         if (k_exp in data) == (k_pos in data):
             raise DataError(f"{path}: sequence {i} needs exactly one of '{k_exp}' and '{k_pos}'")
         key = k_exp if k_exp in data else k_pos
-        frames = np.asarray(data[key])
-        if frames.dtype.kind not in "fiu":
-            raise DataError(f"{path}: '{key}' is not numeric")
-        frames = frames.astype(np.float64)
-        if len(frames) == 0:
-            raise DataError(f"{path}: '{key}' has no frames")
-        if not np.all(np.isfinite(frames)):
-            bad = int(np.argwhere(~np.isfinite(frames.reshape(len(frames), -1)))[0, 0])
-            raise DataError(f"{path}: '{key}' has NaN or inf in frame {bad}")
+        frames = fileio.frames(data[key], f"{path}: '{key}'", ndim=2 if key == k_exp else 3)
         try:
             if sk_text:
                 sk = resolve_skeleton(sk_text)
@@ -149,8 +151,8 @@ def load_npz(path: str | Path) -> list[Motion]:
                 if frames.ndim != 3:
                     raise DataError(f"{path}: '{key}' must be (T, J, 3), is {frames.shape}")
                 sk = skeleton_from_parents(
-                    name, frames, data["parents"], data.get("joint_names"),
-                    units=_text(data, "units"), fps=fps,
+                    name, frames, _parents(data, where), _joint_names(data, where),
+                    units=fileio.text(data, "units", where, ""), fps=fps,
                 )  # fmt: skip
             else:
                 raise DataError(f"{path}: sequence {i} has no 'skeleton' (or 'parents')")
