@@ -61,7 +61,10 @@ def load_tensors(path: Path) -> dict:
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises many types for a damaged file
-        raise CheckpointError(f"{path}: corrupt or unreadable checkpoint ({exc})") from None
+        # torch's messages run to several lines of advice; the first says what failed.
+        first = next((line.strip() for line in str(exc).splitlines() if line.strip()), "")
+        reason = first.split(". ")[0] or type(exc).__name__
+        raise CheckpointError(f"{path}: corrupt or unreadable checkpoint ({reason})") from None
     if not isinstance(data, dict) or "model" not in data:
         raise CheckpointError(f"{path}: not an hmrsim checkpoint (no model weights)")
     return data
@@ -76,4 +79,11 @@ def load_weights(model: torch.nn.Module, path: Path) -> dict:
         first = str(exc).strip().splitlines()
         detail = "; ".join(line.strip() for line in first[:3])
         raise CheckpointError(f"{path}: weights do not fit the model ({detail})") from None
+    bad = [
+        name
+        for name, t in data["model"].items()
+        if t.is_floating_point() and not t.isfinite().all()
+    ]
+    if bad:
+        raise CheckpointError(f"{path}: weights {bad[0]!r} contain NaN or inf (a diverged run?)")
     return data

@@ -35,6 +35,39 @@ def positive_int(text: str) -> int:
     return value
 
 
+MAX_SECONDS = 3600.0
+"""The longest forecast or video a command makes (an hour; the paper's long horizon is 50 s)."""
+
+MAX_FPS = 1000.0
+
+
+def _bounded(text: str, what: str, upper: float, allow_zero: bool = False) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    low_ok = value >= 0 if allow_zero else value > 0
+    if not (low_ok and value <= upper):  # also refuses NaN and inf
+        low = "from 0" if allow_zero else "above 0 and"
+        raise argparse.ArgumentTypeError(f"{what} must be {low} at most {upper:g}, got {text}")
+    return value
+
+
+def seconds_arg(text: str) -> float:
+    """A duration in seconds, above 0 and at most :data:`MAX_SECONDS`."""
+    return _bounded(text, "seconds", MAX_SECONDS)
+
+
+def seconds_or_zero_arg(text: str) -> float:
+    """A duration in seconds from 0 (meaning: all of it) to :data:`MAX_SECONDS`."""
+    return _bounded(text, "seconds", MAX_SECONDS, allow_zero=True)
+
+
+def fps_arg(text: str) -> float:
+    """Frames per second, above 0 and at most :data:`MAX_FPS`."""
+    return _bounded(text, "a frame rate", MAX_FPS)
+
+
 def add_threads_option(parser: argparse.ArgumentParser, workload: str, also: str = "") -> None:
     """``--threads N``: torch's intra-op threads for the whole command, ``workload``'s measured
     default otherwise; :func:`sim.cli.main` applies it before the command runs."""

@@ -91,8 +91,10 @@ class Forecaster:
             normalizer = Normalizer.from_state_dict(config["normalizer"])
             name = config["model"]["name"]
             model = models.build(name, int(config["dim"]), **config["model"]["config"])
-            train = config["train"]
-        except (KeyError, TypeError, ValueError) as exc:
+            observed = config["train"].get("observed", 50)
+            if isinstance(observed, bool) or not isinstance(observed, int) or observed < 1:
+                raise ValueError(f"train.observed must be a whole number >= 1, got {observed!r}")
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
             raise CheckpointError(
                 f"{run_dir / 'config.json'}: incomplete or invalid ({exc})"
             ) from None
@@ -102,7 +104,7 @@ class Forecaster:
         load_weights(model, weights)
         return cls(
             model, skeleton, normalizer, fps=skeleton.fps, method=name,
-            observed=int(train.get("observed", 50)), source=str(run_dir),
+            observed=observed, source=str(run_dir),
         )  # fmt: skip
 
     # ------------------------------------------------------------------ use
@@ -127,6 +129,11 @@ class Forecaster:
             raise UserError(f"{self.method}: observed frames contain NaN or inf")
         if int(horizon) < 1:
             raise UserError(f"{self.method}: horizon must be at least one frame")
+        if x.shape[1] < self.model.min_observed:
+            raise UserError(
+                f"{self.method}: needs at least {self.model.min_observed} observed frames, got "
+                f"{x.shape[1]}"
+            )
         x = x[:, -self.observed :]
         norm = self.normalizer.normalize(x) if self.normalizer is not None else x
         with torch_threads.using(threads, "forecast"), torch.inference_mode():

@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import math
 import time
 from pathlib import Path
 
 from forecast import datasets
-from forecast.cli import add_threads_option
+from forecast.cli import MAX_SECONDS, add_threads_option, positive_int, seconds_arg
 from forecast.errors import UserError
 from forecast.forecaster import Forecaster, model_arrays
 from forecast.motion import Motion
@@ -71,8 +70,8 @@ def forecast_motion(
         raise UserError(
             f"--start {start}: must be between 1 and the recording's {len(frames)} frames"
         )
-    if not (seconds > 0 and math.isfinite(seconds)):
-        raise UserError(f"--seconds {seconds}: must be a positive number")
+    if not (0 < seconds <= MAX_SECONDS):
+        raise UserError(f"seconds={seconds}: must be above 0 and at most {MAX_SECONDS:g}")
     horizon = int(round(seconds * fc.fps))
     observed = frames[max(0, start - fc.observed) : start]
     truth = frames[start : start + horizon]
@@ -126,8 +125,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--split", default="test", choices=["train", "test"],
                    help="which split of the dataset (default test)")  # fmt: skip
     p.add_argument("--sequence", help="which sequence of the dataset (name or index)")
-    p.add_argument("--start", type=int, help="first forecast frame (default: after 50 observed)")
-    p.add_argument("--seconds", type=float, default=50.0, help="forecast length (default 50)")
+    p.add_argument("--start", type=positive_int,
+                   help="first forecast frame (default: after the observed frames)")  # fmt: skip
+    p.add_argument("--seconds", type=seconds_arg, default=50.0,
+                   help=f"forecast length (default 50, at most {MAX_SECONDS:g})")  # fmt: skip
     p.add_argument("-o", "--output", required=True, help="Rollout file to write (.npz)")
     add_threads_option(p, "forecast")
     p.set_defaults(func=_handle)

@@ -145,6 +145,8 @@ def load(path: str | Path) -> Rollout:
         version = fileio.number(data, "format_version", where, integer=True)
         if version > FORMAT_VERSION:
             raise DataError(f"{path}: rollout format {version} is newer than this hmrsim reads")
+        if version < 1:
+            raise DataError(f"{path}: 'format_version' {version} is not a format (1 is the first)")
     try:
         return Rollout(
             skeleton=resolve_skeleton(fileio.text(data, "skeleton", where)),

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import time
 import tomllib
 from dataclasses import dataclass
@@ -69,8 +70,10 @@ class TrainConfig:
                 raise UserError(f"setting {key}={getattr(self, key)}: must be at least 1")
         positive = {"lr": self.lr, "clip": self.clip}
         for key, value in positive.items():
-            if not value > 0:  # also catches NaN
-                raise UserError(f"setting {key}={value}: must be positive")
+            if not (value > 0 and math.isfinite(value)):  # also catches NaN
+                raise UserError(f"setting {key}={value}: must be a positive number")
+        if self.seed < 0:
+            raise UserError(f"setting seed={self.seed}: must be >= 0")
         if not 0 < self.lr_decay <= 1:
             raise UserError(f"setting lr_decay={self.lr_decay}: must be in (0, 1]")
         if not self.position_weight >= 0:
@@ -84,7 +87,15 @@ TRAIN_KEYS = {f.name for f in dataclasses.fields(TrainConfig)}
 
 def _coerce(value, target_type):
     if not isinstance(value, str):
-        return value
+        # From a TOML file: already typed, and it must be the setting's type.
+        numeric = isinstance(value, int | float) and not isinstance(value, bool)
+        if target_type in (int, "int") and not (numeric and float(value).is_integer()):
+            raise ValueError
+        if target_type in (float, "float") and not numeric:
+            raise ValueError
+        if target_type in (str, "str") or (target_type == "str | None" and value is not None):
+            raise ValueError
+        return int(value) if target_type in (int, "int") else value
     if target_type in (int, "int"):
         return int(value)
     if target_type in (float, "float"):
@@ -103,7 +114,8 @@ def split_settings(settings: dict) -> tuple[TrainConfig, dict]:
             try:
                 train[key] = _coerce(value, types[key])
             except ValueError:
-                raise UserError(f"setting {key}={value!r}: expected {types[key]}") from None
+                expected = getattr(types[key], "__name__", str(types[key]))
+                raise UserError(f"setting {key}={value!r}: expected {expected}") from None
         else:
             model[key] = value
     return TrainConfig(**train), model
@@ -124,7 +136,9 @@ def read_config_file(path: str) -> dict:
     if not p.is_file():
         raise UserError(f"{p}: no such config file")
     try:
-        data = tomllib.loads(p.read_text())
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except UnicodeDecodeError:
+        raise UserError(f"{p}: not a UTF-8 text file (TOML is UTF-8)") from None
     except tomllib.TOMLDecodeError as exc:
         raise UserError(f"{p}: not valid TOML ({exc})") from None
     flat = {}
@@ -278,7 +292,13 @@ class Trainer:
         torch.nn.utils.clip_grad_norm_(self.model.parameters(), c.clip)
         self.optimizer.step()
         self.scheduler.step()
-        return float(loss.detach())
+        value = float(loss.detach())
+        if not math.isfinite(value):
+            raise UserError(
+                f"training diverged at iteration {self.iteration + 1}: the loss is {value} (try "
+                f"a lower lr than {self.config.lr:g}); {self.run_dir} keeps the last checkpoint"
+            )
+        return value
 
     def run(self, progress: bool = True) -> dict:
         c = self.config

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
 from pathlib import Path
@@ -18,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from forecast import kinematics, metrics, shipped
-from forecast.cli import add_threads_option
+from forecast.cli import MAX_SECONDS, add_threads_option, seconds_arg, seconds_or_zero_arg
 from forecast.datasets import load_path
 from forecast.errors import UserError
 from forecast.forecaster import Forecaster
@@ -169,8 +168,8 @@ def run(
     for sp in species:
         if sp not in SPECIES:
             raise UserError(f"unknown species {sp!r}; choose {', '.join(SPECIES)} or all")
-    if not (seconds > 0 and math.isfinite(seconds)):
-        raise UserError(f"--seconds {seconds}: must be a positive number")
+    if not (0 < seconds <= MAX_SECONDS):
+        raise UserError(f"seconds={seconds}: must be above 0 and at most {MAX_SECONDS:g}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
@@ -212,8 +211,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--out", default="demo_out", help="output folder (default demo_out)")
     p.add_argument("--species", default="all", choices=[*SPECIES, "all"])
-    p.add_argument("--seconds", type=float, default=50.0, help="forecast length (default 50)")
-    p.add_argument("--video-seconds", type=float, default=20.0,
+    p.add_argument("--seconds", type=seconds_arg, default=50.0, help="forecast length (default 50)")
+    p.add_argument("--video-seconds", type=seconds_or_zero_arg, default=20.0,
                    help="length of each video (default 20; 0: the whole forecast)")  # fmt: skip
     p.add_argument("--size", default="320x240", help="video size (default 320x240)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")

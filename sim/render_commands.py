@@ -10,7 +10,7 @@ import re
 import time
 from pathlib import Path
 
-from forecast.cli import add_threads_option
+from forecast.cli import add_threads_option, fps_arg, seconds_arg
 from forecast.errors import UserError
 
 
@@ -71,8 +71,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("rollouts", nargs="+", metavar="ROLLOUT.npz", help="Rollout files")
     p.add_argument("-o", "--output", required=True, help="video to write: .mp4 (H.264) or .gif")
     p.add_argument("--size", default="640x480", help="WIDTHxHEIGHT in pixels (default 640x480)")
-    p.add_argument("--fps", type=float, help="frame rate of the video (default: the rollout's)")
-    p.add_argument("--seconds", type=float, help="keep only the first S seconds of the video")
+    p.add_argument("--fps", type=fps_arg, help="frame rate of the video (default: the rollout's)")
+    p.add_argument("--seconds", type=seconds_arg, help="keep only the first S seconds of the video")
     p.add_argument("--shadows", action="store_true", help="cast shadows (slower)")
     p.add_argument("--reflections", action="store_true", help="reflect the bodies in the floor")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar or summary line")

@@ -184,8 +184,10 @@ def test_predict_rejects_a_bad_length(tmp_path, capsys, seconds):
     from forecast.shipped import data_path
 
     out = tmp_path / "r.npz"
-    assert main(["predict", "--model", "zero_velocity", "--input", str(data_path("mouse_s2.npz")),
-                 "--seconds", seconds, "-o", str(out)]) == 2  # fmt: skip
+    with pytest.raises(SystemExit) as exit_info:  # a usage error, as argparse reports it
+        main(["predict", "--model", "zero_velocity", "--input", str(data_path("mouse_s2.npz")),
+              f"--seconds={seconds}", "-o", str(out)])  # fmt: skip
+    assert exit_info.value.code == 2
     assert "--seconds" in capsys.readouterr().err and not out.exists()
 
 

@@ -114,6 +114,8 @@ def load_npz(path: str | Path) -> list[Motion]:
         version = fileio.number(data, "format_version", where, integer=True)
         if version > FORMAT_VERSION:
             raise DataError(f"{path}: format {version} is newer than this hmrsim reads")
+        if version < 1:
+            raise DataError(f"{path}: 'format_version' {version} is not a format (1 is the first)")
     if "fps" not in data:
         raise DataError(f"{path}: no 'fps'")
     if "num_sequences" in data:
