@@ -1,9 +1,9 @@
 """hmrsim's MuJoCo side: models of the skeletons, driving them with forecasts, plausibility
-scores and videos. ``from sim import score, render`` is the embedding API."""
+scores and videos. ``from sim import score, score_many, render`` is the embedding API."""
 
 from __future__ import annotations
 
-__all__ = ["render", "score"]
+__all__ = ["render", "score", "score_many"]
 
 
 def __getattr__(name: str):
@@ -12,6 +12,10 @@ def __getattr__(name: str):
         from sim.plausibility import score
 
         return score
+    if name == "score_many":
+        from sim.batch import score_many
+
+        return score_many
     if name == "render":
         from sim.video import render
 

@@ -5,13 +5,13 @@ from __future__ import annotations
 
 import argparse
 import sys
+import tempfile
 from pathlib import Path
-
-from tqdm import tqdm
 
 from forecast import rollout as rollouts
 from forecast import skeleton as skeletons
-from forecast.cli import add_threads_option
+from forecast import threads
+from forecast.cli import add_threads_option, positive_int
 from forecast.errors import UserError
 
 
@@ -83,7 +83,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    s.add_argument("rollout", type=Path, nargs="+", help="Rollout files (.npz)")
+    s.add_argument("rollout", nargs="+", metavar="ROLLOUT",
+                   help="Rollout files (.npz), folders, or patterns like 'runs/*.npz'")  # fmt: skip
     s.add_argument("--reference", type=Path, default=None,
                    help="real motion to calibrate against: a file (.txt, .bvh, .amc, .npz, or a "
                         "rollout's ground truth) or a data folder (default: the training split "
@@ -97,6 +98,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="write the per-second timelines (PNG; one rollout only)")  # fmt: skip
     s.add_argument("--no-spectra", action="store_true",
                    help="skip the spectrum metric (the slowest part)")  # fmt: skip
+    s.add_argument("--workers", type=positive_int, default=None, metavar="N",
+                   help="processes scoring at once, for several rollouts (default: one per "
+                        f"core, {threads.CORES} here)")  # fmt: skip
+    s.add_argument("--jsonl", type=Path, default=None, metavar="FILE",
+                   help="append one JSON line per rollout as it is scored (for thousands: "
+                        "nothing is held in memory)")  # fmt: skip
+    s.add_argument("--resume", action="store_true",
+                   help="skip the rollouts --jsonl FILE already holds")  # fmt: skip
+    s.add_argument("--engine", choices=("local", "ray"), default="local",
+                   help="local: a process pool on this machine; ray: a Ray cluster "
+                        "(pip install 'hmrsim[ray]')")  # fmt: skip
+    s.add_argument("--address", default=None,
+                   help="the Ray cluster to join (default: start a local one; 'auto': the "
+                        "cluster this machine belongs to)")  # fmt: skip
     add_threads_option(s, "score")
     s.set_defaults(func=_score)
 
@@ -132,39 +147,63 @@ def _build_references(args: argparse.Namespace) -> int:
 
 
 def _score(args: argparse.Namespace) -> int:
-    from sim import plausibility
-    from sim import report as report_io
+    from sim import batch
 
     if args.plot is not None and len(args.rollout) > 1:
         raise UserError("--plot draws one rollout's timelines; pass a single rollout with it")
-    # Every file is read (and checked) before any is scored: a bad one fails at once.
-    loaded = [rollouts.load(path) for path in args.rollout]
-    reports = []
-    for rollout in tqdm(loaded, desc="score", unit="rollout", leave=False,
-                        disable=len(loaded) < 2 or not sys.stderr.isatty()):  # fmt: skip
-        reference = None
-        if args.reference is not None or args.data_dir is not None:
-            reference = plausibility.resolve_reference(
-                rollout.skeleton, args.reference, args.data_dir
-            )
-        reports.append(plausibility.score(rollout, reference, spectra=not args.no_spectra))
-    if len(reports) == 1:
-        report = reports[0]
-        print(report.summary())
-        if args.json is not None:
-            report.save(args.json)
-            print(f"report: {args.json}")
-        if args.plot is not None:
-            from sim.plots import plot_timeline
+    paths = batch.expand(args.rollout)
+    if len(paths) == 1 and args.jsonl is None:
+        return _score_one(paths[0], args)
+    if args.plot is not None:
+        raise UserError("--plot draws one rollout's timelines; pass a single rollout with it")
+    if args.resume and args.jsonl is None:
+        raise UserError("--resume continues a --jsonl file; name it")
+    with tempfile.TemporaryDirectory(prefix="hmrsim-score-") as tmp:
+        lines = args.jsonl if args.jsonl is not None else Path(tmp) / "scores.jsonl"
+        batch.score_many(
+            paths, lines, workers=args.workers, engine=args.engine, address=args.address,
+            reference=args.reference, data_dir=args.data_dir, spectra=not args.no_spectra,
+            resume=args.resume, progress=sys.stderr.isatty(),
+        )  # fmt: skip
+        records = {r["rollout"]: r["report"] for r in batch.read_lines(Path(lines))}
+    _print_many([str(p) for p in paths], records, args)
+    return 0
 
-            plot_timeline(report, args.plot)
-            print(f"plot: {args.plot}")
-        return 0
-    for report in reports:
-        print(report.summary(), end="\n\n")
-    names = [str(path) for path in args.rollout]
+
+def _score_one(path: Path, args: argparse.Namespace) -> int:
+    from sim import plausibility
+
+    rollout = rollouts.load(path)
+    reference = None
+    if args.reference is not None or args.data_dir is not None:
+        reference = plausibility.resolve_reference(rollout.skeleton, args.reference, args.data_dir)
+    report = plausibility.score(rollout, reference, spectra=not args.no_spectra)
+    print(report.summary())
+    if args.json is not None:
+        report.save(args.json)
+        print(f"report: {args.json}")
+    if args.plot is not None:
+        from sim.plots import plot_timeline
+
+        plot_timeline(report, args.plot)
+        print(f"plot: {args.plot}")
+    return 0
+
+
+SUMMARIES_UP_TO = 10
+
+
+def _print_many(names: list[str], records: dict[str, dict], args: argparse.Namespace) -> None:
+    """The table of several rollouts (and each one's summary when there are few)."""
+    from sim import report as report_io
+
+    reports = [report_io.Report(records[name]) for name in names]
+    if len(reports) <= SUMMARIES_UP_TO:
+        for report in reports:
+            print(report.summary(), end="\n\n")
     print(report_io.summary_table(names, reports))
     if args.json is not None:
         rollouts.write_atomic(args.json, report_io.reports_json(names, reports).encode())
         print(f"report: {args.json}")
-    return 0
+    if args.jsonl is not None:
+        print(f"one line per rollout: {args.jsonl}")

@@ -1,0 +1,90 @@
+"""Scoring many rollouts: files, folders and patterns; a process pool or Ray giving the same
+JSON lines byte for byte as one process; resume after an interruption."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from forecast import shipped
+from forecast.datasets import load_path
+from forecast.errors import UserError
+from forecast.rollout import Rollout
+from sim import batch
+from sim.cli import main
+
+
+@pytest.fixture(scope="module")
+def rollouts(tmp_path_factory) -> list[Path]:
+    """Four short real-motion rollouts of the mouse, with different forecasts."""
+    folder = tmp_path_factory.mktemp("rollouts")
+    m = load_path(shipped.data_path("mouse_s2.npz"))[0]
+    out = []
+    for k in range(4):
+        start = 50 + 40 * k
+        obs, pred = m.free[start - 50 : start], m.free[start : start + 60]
+        if k % 2:
+            pred = np.repeat(obs[-1:], len(pred), axis=0)  # frozen
+        r = Rollout(m.skeleton, m.fps, obs, pred, f"method{k % 2}")
+        out.append(r.save(folder / "sub" / f"r{k}.npz"))
+    return out
+
+
+def test_expand_files_folders_and_patterns(rollouts, tmp_path) -> None:
+    folder = rollouts[0].parent
+    assert batch.expand([folder]) == rollouts
+    assert batch.expand([str(folder / "r[01].npz"), rollouts[0]]) == rollouts[:2]
+    with pytest.raises(UserError, match="no .npz file matches"):
+        batch.expand([str(tmp_path / "*.npz")])
+    with pytest.raises(UserError, match="no .npz rollout files"):
+        batch.expand([tmp_path])
+
+
+def test_two_workers_write_the_same_lines_as_one(rollouts, tmp_path) -> None:
+    one = batch.score_many(rollouts, tmp_path / "one.jsonl", workers=1)
+    two = batch.score_many(rollouts, tmp_path / "two.jsonl", workers=2)
+    assert one.read_bytes() == two.read_bytes()
+    records = batch.read_lines(one)
+    assert [r["rollout"] for r in records] == [str(p) for p in rollouts]
+    assert records[1]["report"]["score"] < records[0]["report"]["score"]  # frozen scores lower
+
+
+def test_resume_scores_only_what_is_missing_and_mends_a_torn_line(rollouts, tmp_path) -> None:
+    full = batch.score_many(rollouts, tmp_path / "full.jsonl", workers=1).read_bytes()
+    part = tmp_path / "part.jsonl"
+    batch.score_many(rollouts[:2], part, workers=1)
+    with part.open("ab") as f:
+        f.write(full.splitlines(keepends=True)[2][:100])  # a crash in the middle of a line
+    with pytest.raises(UserError, match="already exists"):
+        batch.score_many(rollouts, part, workers=1)
+    batch.score_many(rollouts, part, workers=1, resume=True)
+    assert part.read_bytes() == full
+
+
+def test_cli_scores_a_folder_in_parallel(rollouts, tmp_path, capsys) -> None:
+    lines = tmp_path / "s.jsonl"
+    out = tmp_path / "s.json"
+    argv = ["score", str(rollouts[0].parent), "--workers", "2", "--jsonl", str(lines),
+            "--json", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    assert "mean naturalness, method1 on mouse" in printed
+    assert list(json.loads(out.read_text())["reports"]) == [str(p) for p in rollouts]
+    assert len(lines.read_text().splitlines()) == 4
+    assert main([*argv, "--resume"]) == 0  # nothing left to score
+    assert len(lines.read_text().splitlines()) == 4
+
+
+def test_ray_gives_the_same_lines(rollouts, tmp_path) -> None:
+    ray = pytest.importorskip("ray")  # the `ray` extra; part of the dev set-up, so CI runs this
+    local = batch.score_many(rollouts, tmp_path / "local.jsonl", workers=1)
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
+             runtime_env={"env_vars": batch.ONE_THREAD})  # fmt: skip
+    try:
+        remote = batch.score_many(rollouts, tmp_path / "ray.jsonl", engine="ray", workers=2)
+    finally:
+        ray.shutdown()
+    assert remote.read_bytes() == local.read_bytes()
