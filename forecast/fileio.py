@@ -92,6 +92,17 @@ def number(data: dict, key: str, where: str, *, integer: bool = False) -> float 
     return int(value) if integer else float(value)
 
 
+def check_format_version(data: dict, where: str, newest: int) -> None:
+    """An optional ``format_version`` must be a format this code reads (1 to ``newest``)."""
+    if "format_version" not in data:
+        return
+    version = number(data, "format_version", where, integer=True)
+    if version > newest:
+        raise DataError(f"{where}: format {version} is newer than this hmrsim reads ({newest})")
+    if version < 1:
+        raise DataError(f"{where}: 'format_version' {version} is not a format (1 is the first)")
+
+
 def text(data: dict, key: str, where: str, default: str | None = None) -> str:
     """The string ``data[key]`` (``default`` when absent and a default is given)."""
     if key not in data:

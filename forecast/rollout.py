@@ -141,12 +141,7 @@ def load(path: str | Path) -> Rollout:
     if missing:
         raise DataError(f"{path}: rollout lacks {', '.join(missing)}")
     where = str(path)
-    if "format_version" in data:
-        version = fileio.number(data, "format_version", where, integer=True)
-        if version > FORMAT_VERSION:
-            raise DataError(f"{path}: rollout format {version} is newer than this hmrsim reads")
-        if version < 1:
-            raise DataError(f"{path}: 'format_version' {version} is not a format (1 is the first)")
+    fileio.check_format_version(data, where, FORMAT_VERSION)
     try:
         return Rollout(
             skeleton=resolve_skeleton(fileio.text(data, "skeleton", where)),

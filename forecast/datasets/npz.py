@@ -110,12 +110,7 @@ def load_npz(path: str | Path) -> list[Motion]:
     path = Path(path)
     where = str(path)
     data = fileio.read_npz(path, "motion file")
-    if "format_version" in data:
-        version = fileio.number(data, "format_version", where, integer=True)
-        if version > FORMAT_VERSION:
-            raise DataError(f"{path}: format {version} is newer than this hmrsim reads")
-        if version < 1:
-            raise DataError(f"{path}: 'format_version' {version} is not a format (1 is the first)")
+    fileio.check_format_version(data, where, FORMAT_VERSION)
     if "fps" not in data:
         raise DataError(f"{path}: no 'fps'")
     if "num_sequences" in data:
