@@ -192,12 +192,16 @@ def test_no_opengl_is_one_user_error_naming_the_packages(cmu_rollout, tmp_path, 
         (["-o", "{tmp}/x.mp4", "--size", "640by480"], "expected WIDTHxHEIGHT"),
         (["-o", "{tmp}/x.mp4", "--size", "161x120"], "even width and height"),
         (["-o", "{tmp}/x.mp4", "--size", "8x8"], "16 to 4096"),
-        (["-o", "{tmp}/x.mp4", "--fps", "0"], "must be positive"),
+        (["-o", "{tmp}/x.mp4", "--fps", "0"], "a frame rate must be above 0"),
+        (["-o", "{tmp}/x.mp4", "--seconds", "inf"], "seconds must be above 0"),
     ],
 )
 def test_cli_errors_exit_2(cmu_rollout, tmp_path, capsys, extra, message):
     path = _save(cmu_rollout, tmp_path / "a.npz")
-    code = main(["render", str(path), *[e.format(tmp=tmp_path) for e in extra]])
+    try:
+        code = main(["render", str(path), *[e.format(tmp=tmp_path) for e in extra]])
+    except SystemExit as exc:  # usage errors, as argparse reports them
+        code = exc.code
     err = capsys.readouterr().err
     assert code == 2 and message in err and err.count("\n") == 1
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.npz"]
