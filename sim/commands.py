@@ -16,19 +16,13 @@ from forecast.errors import UserError
 
 
 def _sim_group(subparsers: argparse._SubParsersAction) -> argparse._SubParsersAction:
-    """The ``sim`` command's own subcommands (created here unless another module did)."""
-    parser = subparsers.choices.get("sim")
-    if parser is None:
-        parser = subparsers.add_parser(
-            "sim",
-            help="MuJoCo models of the skeletons",
-            description="The MuJoCo side: models generated from the skeletons.",
-        )
-        parser.set_defaults(func=lambda args: parser.print_help() or 0)
-        return parser.add_subparsers(dest="sim_command", metavar="SUBCOMMAND")
-    for action in parser._actions:
-        if isinstance(action, argparse._SubParsersAction):
-            return action
+    """The ``sim`` command's own subcommands."""
+    parser = subparsers.add_parser(
+        "sim",
+        help="MuJoCo models of the skeletons",
+        description="The MuJoCo side: models generated from the skeletons.",
+    )
+    parser.set_defaults(func=lambda args: parser.print_help() or 0)
     return parser.add_subparsers(dest="sim_command", metavar="SUBCOMMAND")
 
 
