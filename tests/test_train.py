@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from forecast import rollout as rollout_io
-from forecast.checkpoint import CheckpointError
+from forecast.checkpoint import CheckpointError, write_json
 from forecast.forecaster import Forecaster
 from forecast.train import train
 from sim.cli import main
@@ -75,8 +75,12 @@ def test_corrupt_and_mismatched_checkpoints_are_clear_errors(tmp_path):
         Forecaster.load(run)
     config = json.loads((run / "config.json").read_text())
     config["model"]["config"]["hidden"] = 16
-    (run / "config.json").write_text(json.dumps(config))
+    (run / "config.json").write_text(json.dumps(config))  # an edit the digest does not match
     (run / "best.pt").unlink()
+    with pytest.raises(CheckpointError, match="does not match the digest"):
+        Forecaster.load(run)
+    config.pop("sha256")
+    write_json(run / "config.json", config)  # a consistent file for another model size
     with pytest.raises(CheckpointError, match="do not fit the model"):
         Forecaster.load(run)
     (run / "config.json").write_text("{")
