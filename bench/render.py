@@ -1,21 +1,25 @@
 """Time to render a 50 s forecast video (``hmrsim render``) on a small CPU-only machine.
 
-Protocol: the ground truth and two forecasts of a walking human (3 bodies in one scene), 50 s at
-25 fps (1,250 frames) after 50 observed frames, 320x240, H.264 mp4, no shadows or reflections
-(the defaults). The motion is the seeded ``synthetic-human`` walk on the ``h36m`` skeleton, so
-the benchmark needs no data: the truth is one walk, the forecasts are that walk with a growing
-random drift on every joint angle (a forecast that goes wrong slowly) and the last observed pose
-held (zero velocity, which stays behind, so the camera has to frame bodies that drift apart).
+Protocol: the ground truth and three forecasts of a walking human (4 panels, as in the demo's
+videos), 50 s at 25 fps (1,250 frames) after 50 observed frames, at the default size (640x480),
+H.264 mp4, no shadows or reflections (the defaults). The motion is the seeded
+``synthetic-human`` walk on the ``h36m`` skeleton, so the benchmark needs no data: the truth is
+one walk, the forecasts are that walk with a growing random drift on every joint angle (a
+forecast that goes wrong slowly; again with the drift shifted across the joints) and the last
+observed pose held (zero velocity). There are no reference statistics for ``h36m``, so no
+scoring is timed.
 
 Measured end to end, from Rollout objects to the finished file (:func:`sim.video.render`:
 driving the model, the OpenGL context, every frame, encoding, the rename), in a fresh process
 (spawned) pinned to ``cores`` CPUs (``sched_setaffinity``) with Mesa's llvmpipe told to use as
 many threads (``LP_NUM_THREADS``), so that the figure is that of a machine with that many cores
 even on a bigger one. The Python start-up and imports of the ``hmrsim`` command are not counted.
-Target: 20 s on 2 cores. The median of ``repeats`` runs (other processes only ever slow a run).
+Reported: the seconds, and the seconds per 50 s of video. Target: 45 s per 50 s of video on 2
+cores (the demo renders its three 20 s videos, about 62 s of video, in at most 60 s). The median
+of ``repeats`` runs (other processes only ever slow a run).
 
-Use: ``python -m bench.render [--frames N] [--size 320x240] [--cores 2] [--repeats 1]
-[--json OUT]``, ``hmrsim bench render ...``, or :func:`run` from Python.
+Use: ``python -m bench.render [--frames N] [--size 640x480] [--bodies 4] [--cores 2]
+[--repeats 1] [--json OUT]``, ``hmrsim bench render ...``, or :func:`run` from Python.
 """
 
 from __future__ import annotations
@@ -35,9 +39,10 @@ from typing import Any
 
 from bench.arguments import positive_int
 
-TARGET_S = 20.0
+TARGET_PER_50S = 45.0
 OBSERVED = 50
 FPS = 25.0
+DEFAULT_SIZE = (640, 480)  # sim.video.DEFAULT_SIZE, without importing MuJoCo to parse arguments
 
 
 def _rollouts(frames: int, bodies: int) -> list:
@@ -104,8 +109,8 @@ def _measure(frames: int, size: tuple[int, int], bodies: int, cores: int) -> dic
 
 def run(
     frames: int = 1250,
-    size: tuple[int, int] = (320, 240),
-    bodies: int = 3,
+    size: tuple[int, int] = DEFAULT_SIZE,
+    bodies: int = 4,
     cores: int = 2,
     repeats: int = 1,
 ) -> dict[str, Any]:
@@ -117,6 +122,7 @@ def run(
             runs.append(pool.submit(_measure, frames, tuple(size), bodies, cores).result())
     best = sorted(runs, key=lambda r: r["seconds"])[len(runs) // 2]  # the median run
     seconds = statistics.median(r["seconds"] for r in runs)
+    video_seconds = best["frames"] / FPS
     return {
         "machine": {
             "platform": platform.platform(),
@@ -125,18 +131,19 @@ def run(
             "load_average": list(os.getloadavg()),
         },
         "frames": best["frames"],
-        "video_seconds": best["frames"] / FPS,
+        "video_seconds": video_seconds,
         "size": f"{size[0]}x{size[1]}",
         "bodies": bodies,
         "cores": best["cores_used"],
         "repeats": len(runs),
         "seconds": seconds,
+        "seconds_per_50s": seconds * 50.0 / video_seconds,
         "setup_s": best["setup_s"],
         "frames_s": best["frames_s"],
         "finish_s": best["finish_s"],
         "ms_per_frame": 1e3 * best["frames_s"] / best["frames"],
         "file_bytes": best["file_bytes"],
-        "target_s": TARGET_S if frames == 1250 and tuple(size) == (320, 240) else None,
+        "target_per_50s": TARGET_PER_50S if tuple(size) == DEFAULT_SIZE and bodies == 4 else None,
         "all_seconds": [r["seconds"] for r in runs],
     }
 
@@ -147,15 +154,16 @@ def format_table(result: dict[str, Any]) -> str:
                   f"{result['bodies']} bodies"),
         ("cores", str(result["cores"])),
         ("total", f"{result['seconds']:.2f} s (median of {result['repeats']})"),
+        ("per 50 s", f"{result['seconds_per_50s']:.2f} s per 50 s of video"),
         ("set-up", f"{result['setup_s']:.2f} s (driving the model, OpenGL context, ffmpeg)"),
         ("frames", f"{result['frames_s']:.2f} s ({result['ms_per_frame']:.1f} ms a frame)"),
         ("finish", f"{result['finish_s']:.2f} s"),
         ("file", f"{result['file_bytes'] / 1e6:.2f} MB"),
         ("load", " ".join(f"{x:.1f}" for x in result["machine"]["load_average"])),
     ]  # fmt: skip
-    if result["target_s"] is not None:
-        ok = "met" if result["seconds"] <= result["target_s"] else "MISSED"
-        rows.append(("target", f"{result['target_s']:g} s: {ok}"))
+    if result["target_per_50s"] is not None:
+        ok = "met" if result["seconds_per_50s"] <= result["target_per_50s"] else "MISSED"
+        rows.append(("target", f"{result['target_per_50s']:g} s per 50 s of video: {ok}"))
     width = max(len(k) for k, _ in rows)
     return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
 
@@ -175,8 +183,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--frames", type=positive_int, default=1250, help="forecast frames (default 1250)"
     )
-    p.add_argument("--size", type=_size, default=(320, 240), help="WIDTHxHEIGHT (320x240)")
-    p.add_argument("--bodies", type=positive_int, default=3, help="bodies in the scene (default 3)")
+    size = "x".join(map(str, DEFAULT_SIZE))
+    p.add_argument("--size", type=_size, default=DEFAULT_SIZE, help=f"WIDTHxHEIGHT ({size})")
+    p.add_argument("--bodies", type=positive_int, default=4, help="panels (default 4)")
     p.add_argument(
         "--cores", type=positive_int, default=2, help="CPUs to pin the run to (default 2)"
     )

@@ -24,7 +24,7 @@ from forecast.forecaster import Forecaster
 from forecast.rollout import write_atomic
 from sim import plausibility
 from sim.plots import plot_timeline
-from sim.video import render
+from sim.video import DEFAULT_SIZE, render
 
 SPECIES = {
     "human": ("cmu_walking.npz", "cmu"),
@@ -65,7 +65,7 @@ def run_species(
     asset, prefix = SPECIES[species]
     motion = load_path(shipped.data_path(asset))[0]
     result = {"recording": asset, "fps": motion.fps, "methods": {}}
-    rollouts = []
+    rollouts, reports = [], []
     for method in METHODS:
         fc = _forecaster(prefix, method, motion)
         observed = motion.free[: fc.observed]
@@ -85,8 +85,9 @@ def run_species(
             "score_plot": plot.name,
         }
         rollouts.append(rollout)
+        reports.append(report)
     video = render(rollouts, out / f"{species}.mp4", size=size, seconds=video_seconds,
-                   progress=progress)  # fmt: skip
+                   progress=progress, reports=reports)  # fmt: skip
     result["video"] = video.name
     return result
 
@@ -119,7 +120,7 @@ def run(
     species: tuple[str, ...] = tuple(SPECIES),
     seconds: float = 50.0,
     video_seconds: float | None = 20.0,
-    size: tuple[int, int] = (320, 240),
+    size: tuple[int, int] = DEFAULT_SIZE,
     progress: bool = True,
 ) -> dict:
     for sp in species:
@@ -169,6 +170,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seconds", type=float, default=50.0, help="forecast length (default 50)")
     p.add_argument("--video-seconds", type=float, default=20.0,
                    help="length of each video (default 20; 0: the whole forecast)")  # fmt: skip
-    p.add_argument("--size", default="320x240", help="video size (default 320x240)")
+    size = "x".join(map(str, DEFAULT_SIZE))
+    p.add_argument("--size", default=size, help=f"video size (default {size})")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=_handle)

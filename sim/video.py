@@ -392,12 +392,13 @@ class _Scene:
 
     model: mujoco.MjModel
     placed: list[shapes.Placed | None]
+    outlines: list[np.ndarray]  # (F, P, 3) per panel: the points its camera keeps in view
     shots: framing.Shots
     grid: framing.Grid
 
 
 def _scene(bodies: list[_Body], timeline: _Timeline, skeleton: Skeleton, fps: float,
-           width: int, height: int, title_h: int, strip_h: int) -> _Scene:  # fmt: skip
+           grid: framing.Grid) -> _Scene:  # fmt: skip
     probe = mjcf.load_model(skeleton)
     up = _up(probe)
     species = mjcf.custom_text(probe, "species") or "generic"
@@ -413,17 +414,16 @@ def _scene(bodies: list[_Body], timeline: _Timeline, skeleton: Skeleton, fps: fl
     allp = np.concatenate([o.reshape(-1, 3) for o in outlines])
     centre = (allp.min(0) + allp.max(0)) / 2
     half = float(np.max(np.linalg.norm(allp - centre, axis=1))) + 20.0 * skeleton.size
-    model = _scene_model(skeleton, shape, (width, height), half, centre, floor)
+    model = _scene_model(skeleton, shape, grid.viewport, half, centre, floor)
     if drive.layout(model, skeleton).root != drive.layout(probe, skeleton).root:
         raise UserError(f"render model of {skeleton.name!r} does not match its simulation model")
-    grid = framing.grid(len(bodies), width, height, title_h, strip_h)
     elevation, azimuth = _VIEW.get(species, _VIEW_OTHER)
     R = framing.axes(up, _heading(bodies, up, species, skeleton.size), elevation, azimuth)
     # How far the surface reaches past the outline points: a shape's own, or a human's capsules.
     reach = shape.reach if shape is not None else 0.06 * skeleton.size
     vw, vh = grid.viewport
     shots = framing.follow(outlines, R, fps, vw, vh, reach, 0.5 * skeleton.size)
-    return _Scene(model, placed, shots, grid)
+    return _Scene(model, placed, outlines, shots, grid)
 
 
 # ---------------------------------------------------------------------- output
@@ -472,6 +472,53 @@ def _writer(path: Path, ext: str, width: int, height: int, fps: float):
 # ---------------------------------------------------------------------- render
 
 
+@dataclass
+class Plan:
+    """A video worked out before any frame is drawn: the bodies, which of their frames each
+    video frame shows, the panels' model, cameras and layout, and the text."""
+
+    fps: float
+    bodies: list[_Body]
+    timeline: _Timeline
+    scene: _Scene
+    font: overlay.Font
+    strip: overlay.Strip
+
+
+def layout(panels: int, width: int, height: int) -> tuple[overlay.Font, framing.Grid]:
+    """The font and the panel grid of a ``width x height`` video of ``panels`` panels."""
+    font = overlay.Font(max(8, round(height / 30)))
+    title_h = font.height + max(4, height // 80) + 2
+    strip_h = max(40, round(height * 0.17))
+    try:
+        return font, framing.grid(panels, width, height, title_h, strip_h)
+    except ValueError as exc:
+        raise UserError(f"size {width}x{height}: {exc}") from None
+
+
+def prepare(
+    rollouts: Rollout | Sequence[Rollout], size: tuple[int, int], fps: float | None = None,
+    seconds: float | None = None, reports: Sequence | None = None,
+) -> Plan:  # fmt: skip
+    """Everything :func:`render` needs but the OpenGL context (arguments as there)."""
+    width, height = size
+    items = _check_rollouts(rollouts)
+    fps = float(fps) if fps is not None else _video_fps(float(items[0].fps))
+    if not (fps > 0 and math.isfinite(fps)):
+        raise UserError(f"fps {fps}: must be positive")
+    if seconds is not None and not seconds > 0:
+        raise UserError(f"seconds {seconds}: must be positive")
+    bodies, missing = _bodies(items, reports)
+    timeline = _timeline(bodies, fps, seconds)
+    font, grid = layout(len(bodies), width, height)
+    scene = _scene(bodies, timeline, items[0].skeleton, fps, grid)
+    forecast_s = max(float(timeline.clock[-1]), 1.0 / fps)
+    lines = [overlay.Line(b.scores, b.rgb, b.truth) for b in bodies]
+    strip = overlay.Strip(width, grid.strip, forecast_s, lines, font,
+                          None if not missing else f"no score: {missing}")  # fmt: skip
+    return Plan(fps, bodies, timeline, scene, font, strip)
+
+
 def render(
     rollouts: Rollout | Sequence[Rollout],
     out: str | Path,
@@ -497,26 +544,8 @@ def render(
     and the number of frames."""
     started = time.perf_counter()
     path, ext, width, height = _check_output(out, size)
-    items = _check_rollouts(rollouts)
-    fps = float(fps) if fps is not None else _video_fps(float(items[0].fps))
-    if not (fps > 0 and math.isfinite(fps)):
-        raise UserError(f"fps {fps}: must be positive")
-    if seconds is not None and not seconds > 0:
-        raise UserError(f"seconds {seconds}: must be positive")
-    skeleton = items[0].skeleton
-    bodies, missing = _bodies(items, reports)
-    timeline = _timeline(bodies, fps, seconds)
-    font = overlay.Font(max(8, round(height / 30)))
-    title_h = font.height + max(4, height // 80) + 2
-    strip_h = max(40, round(height * 0.17))
-    try:
-        scene = _scene(bodies, timeline, skeleton, fps, width, height, title_h, strip_h)
-    except ValueError as exc:
-        raise UserError(f"size {width}x{height}: {exc}") from None
-    forecast_s = max(float(timeline.clock[-1]), 1.0 / fps)
-    lines = [overlay.Line(b.scores, b.rgb, b.truth) for b in bodies]
-    strip = overlay.Strip(width, strip_h, forecast_s, lines, font,
-                          None if not missing else f"no score: {missing}")  # fmt: skip
+    plan = prepare(rollouts, (width, height), fps, seconds, reports)
+    fps = plan.fps
 
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp_name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=ext)
@@ -524,13 +553,13 @@ def render(
     tmp = Path(tmp_name)
     renderer = writer = None
     try:
-        renderer = _open_renderer(scene.model, *reversed(scene.grid.viewport))
+        renderer = _open_renderer(plan.scene.model, *reversed(plan.scene.grid.viewport))
         flags = renderer.scene.flags
         flags[mujoco.mjtRndFlag.mjRND_SHADOW] = bool(shadows)
         flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = bool(reflections)
         writer = _writer(tmp, ext, width, height, fps)
         set_up = time.perf_counter()
-        _frames(renderer, scene, bodies, timeline, font, strip, height, writer, progress)
+        _frames(renderer, plan, height, writer, progress)
         rendered = time.perf_counter()
         writer.close()
         writer = None
@@ -551,7 +580,8 @@ def render(
         tmp.unlink(missing_ok=True)
     if timings is not None:
         timings.update(setup_s=set_up - started, frames_s=rendered - set_up,
-                       finish_s=time.perf_counter() - rendered, frames=timeline.frames)  # fmt: skip
+                       finish_s=time.perf_counter() - rendered,
+                       frames=plan.timeline.frames)  # fmt: skip
     return path
 
 
@@ -567,11 +597,17 @@ def _right_text(body: _Body, clock: float, frame_index: int) -> str:
     return f"score {body.scores[min(k, len(body.scores) - 1)]:.0f}"
 
 
-def _frames(renderer: mujoco.Renderer, scene: _Scene, bodies: list[_Body], timeline: _Timeline,
-            font: overlay.Font, strip: overlay.Strip, height: int, writer,
+def _frames(renderer: mujoco.Renderer, plan: Plan, height: int, writer,
             progress: bool) -> None:  # fmt: skip
     """The frame loop: per panel only ``mj_kinematics`` and one render of the panel's
     viewport; one scene, option and camera for the whole video."""
+    scene, bodies, timeline, font, strip = (
+        plan.scene,
+        plan.bodies,
+        plan.timeline,
+        plan.font,
+        plan.strip,
+    )
     model, grid, shots = scene.model, scene.grid, scene.shots
     mats = {name: model.material(name).id for name in shapes.MATERIALS if _has(model, name)}
     cam_id = model.camera("hmrsim_view").id

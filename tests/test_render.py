@@ -1,5 +1,6 @@
-"""``sim.video`` and ``hmrsim render``: short videos of real rollouts (frame count, size, bodies
-visible, the observed part marked), the GIF path, atomic writing, and the user errors."""
+"""``sim.video`` and ``hmrsim render``: panels that keep their bodies in view (50 s fish and mouse
+forecasts at the default size, checked from the cameras and from the pixels), the observed part
+marked, the score strip, the rest frame skipped, the GIF path, atomic writing, user errors."""
 
 from __future__ import annotations
 
@@ -9,21 +10,26 @@ import imageio_ffmpeg
 import numpy as np
 import pytest
 
-from forecast import kinematics
+from forecast import kinematics, shipped
 from forecast import skeleton as skeletons
+from forecast.datasets import load_path
 from forecast.datasets.animals import read_tracks
 from forecast.errors import UserError
+from forecast.forecaster import Forecaster
 from forecast.rollout import Rollout
+from sim import framing, shapes
 from sim import video as sim_video
 from sim.cli import main
+from sim.report import Report
 
-SIZE = (160, 120)
-ORANGE = np.array(sim_video.PALETTE[0]) * 255  # the first forecast's colour
+SIZE = (320, 240)
+ORANGE = sim_video.PALETTE[0]  # the first forecast's colour
 
 
 @pytest.fixture(scope="module")
 def cmu_rollout(data_dir: Path) -> Rollout:
-    """10 observed and 20 forecast frames of a real CMU walk (every 2nd frame: 30 fps)."""
+    """10 observed and 20 forecast frames of a real CMU walk (every 2nd frame: 30 fps); its
+    first frame is the recording's T-pose."""
     sk = skeletons.get("cmu")
     path = data_dir / "cmu_mocap_expmap" / "test" / "walking" / "walking_1.txt"
     data = np.loadtxt(path, delimiter=",")[::2][:30]
@@ -43,25 +49,54 @@ def mouse_rollout(data_dir: Path) -> Rollout:
                    ground_truth=flat[8:], space="positions")  # fmt: skip
 
 
-def _read(path: Path) -> tuple[dict, np.ndarray]:
-    """Every frame of a video, through imageio-ffmpeg's reader."""
+def _frames(path: Path):
+    """The frames of a video, one at a time, through imageio-ffmpeg's reader."""
     reader = imageio_ffmpeg.read_frames(str(path))
     meta = reader.__next__()
     w, h = meta["size"]
-    frames = [np.frombuffer(f, dtype=np.uint8).reshape(h, w, 3) for f in reader]
-    return meta, np.stack(frames)
+    for f in reader:
+        yield np.frombuffer(f, dtype=np.uint8).reshape(h, w, 3)
 
 
-def _orange_pixels(frame: np.ndarray) -> int:
-    """Pixels of the first forecast's colour, lit or shaded (the floor and sky are blue-grey)."""
+def _body_pixels(frame: np.ndarray) -> np.ndarray:
+    """Pixels of a body: bright or saturated (the slate floor and the dark sky are neither)."""
+    r, g, b = frame[..., 0], frame[..., 1], frame[..., 2]
+    top = np.maximum(np.maximum(r, g), b)  # channel by channel: faster than max(axis=-1)
+    low = np.minimum(np.minimum(r, g), b)
+    return (top >= 150) | (top - low >= 70)  # uint8: top >= low, so no wrap
+
+
+def _colour_pixels(frame: np.ndarray, rgb) -> int:
+    """Pixels of hue ``rgb``, lit or shaded: each channel in proportion to the colour's."""
     f = frame.astype(float)
-    hue = (f[..., 0] > 1.4 * f[..., 2] + 20) & (f[..., 1] > 0.3 * f[..., 0])
-    return int(hue.sum())
+    target = np.asarray(rgb) / max(rgb)
+    scale = f.max(axis=-1, keepdims=True)
+    close = np.abs(f / np.maximum(scale, 1) - target).max(axis=-1) < 0.18
+    return int((close & (scale[..., 0] > 60)).sum())
 
 
-def _render_scene(rollout: Rollout, out: Path, hide_bodies: bool = False) -> Path:
-    """``rollout`` rendered without text, so that only the scene is in the pixels; with
-    ``hide_bodies``, the same shot with the bodies' geoms in a group the camera does not show."""
+def _viewports(plan: sim_video.Plan) -> list[tuple[slice, slice]]:
+    grid = plan.scene.grid
+    w, h = grid.viewport
+    out = []
+    for i in range(len(plan.bodies)):
+        x, y = grid.origin(i)
+        out.append((slice(y + grid.title, y + grid.title + h), slice(x, x + w)))
+    return out
+
+
+def _panel_counts(path: Path, plan: sim_video.Plan) -> np.ndarray:
+    """Body pixels per frame and panel, ``(frames, panels)``."""
+    ports = _viewports(plan)
+    counts = []
+    for f in _frames(path):
+        body = _body_pixels(f)
+        counts.append([int(np.count_nonzero(body[r, c])) for r, c in ports])
+    return np.array(counts)
+
+
+def _hidden_bodies(monkeypatch) -> None:
+    """Render the same shots with every body's geoms in a group the scene does not draw."""
     scene_model = sim_video._scene_model
 
     def hidden(*args, **kwargs):
@@ -69,58 +104,164 @@ def _render_scene(rollout: Rollout, out: Path, hide_bodies: bool = False) -> Pat
         model.geom_group[model.geom_bodyid > 0] = 5
         return model
 
-    with pytest.MonkeyPatch.context() as patch:
-        patch.setattr(sim_video, "_overlay", lambda *args, **kwargs: None)
-        if hide_bodies:
-            patch.setattr(sim_video, "_scene_model", hidden)
-        return sim_video.render(rollout, out, size=SIZE, progress=False)
+    monkeypatch.setattr(sim_video, "_scene_model", hidden)
 
 
 @pytest.fixture(scope="module")
 def cmu_video(cmu_rollout, tmp_path_factory):
-    return _render_scene(cmu_rollout, tmp_path_factory.mktemp("render") / "walk.mp4")
+    return sim_video.render(cmu_rollout, tmp_path_factory.mktemp("render") / "walk.mp4",
+                            size=SIZE, progress=False)  # fmt: skip
 
 
 def test_mp4_has_the_frames_and_size(cmu_video):
+    # 10 observed + 20 forecast frames at 30 fps, less the T-pose the recording opens on.
     frames, secs = imageio_ffmpeg.count_frames_and_secs(str(cmu_video))
-    assert frames == 30 and secs == pytest.approx(1.0, abs=0.05)
-    meta, video = _read(cmu_video)
-    assert tuple(meta["size"]) == SIZE and video.shape == (30, SIZE[1], SIZE[0], 3)
-    assert meta["codec"].startswith("h264")
+    assert frames == 29 and secs == pytest.approx(29 / 30, abs=0.05)
+    meta = imageio_ffmpeg.read_frames(str(cmu_video)).__next__()
+    assert tuple(meta["size"]) == SIZE and meta["codec"].startswith("h264")
 
 
-def test_bodies_are_visible_and_coloured_after_the_observed_part(cmu_video, cmu_rollout,
-                                                                 tmp_path):  # fmt: skip
-    _, video = _read(cmu_video)
-    _, empty = _read(_render_scene(cmu_rollout, tmp_path / "empty.mp4", hide_bodies=True))
-    assert all(f.std() > 5 for f in empty)  # not blank: the floor and the sky
-    # The same shot without the bodies: every frame shows two bodies' worth of changed pixels.
-    changed = (np.abs(video.astype(int) - empty).max(axis=-1) > 40).sum(axis=(1, 2))
-    assert changed.min() > 150
-    assert all(v.std() > e.std() for v, e in zip(video, empty, strict=True))
-    # Observed frames: every body in the neutral colour; forecast frames: the method's colour.
-    assert max(_orange_pixels(f) for f in video[:9]) < 5
-    assert min(_orange_pixels(f) for f in video[11:]) > 100
-    bright = (video[11:].min(axis=-1) > 170).sum(axis=(1, 2))  # the near-white ground truth
-    assert bright.min() > 60
+def test_the_rest_pose_the_recording_opens_on_is_not_shown(cmu_rollout):
+    plan = sim_video.prepare(cmu_rollout, SIZE)
+    assert [sim_video._rest_frames(b) for b in plan.bodies] == [1, 1]
+    assert plan.timeline.index[0].tolist() == [1, 1]  # the first frame after the T-pose
+    assert plan.timeline.clock[0] == pytest.approx(-9 / 30)
 
 
-def test_observed_frames_have_a_border_and_text(cmu_rollout, tmp_path):
-    out = sim_video.render([cmu_rollout], tmp_path / "walk.mp4", size=SIZE, progress=False,
-                        seconds=0.5)  # fmt: skip
-    _, video = _read(out)
-    assert len(video) == 15  # 0.5 s at the rollout's 30 fps
-    edge = video[:, 0, SIZE[0] // 2].astype(float)  # the top row, mid-width
-    target = np.array(sim_video.BORDER_RGB) * 255
-    assert np.abs(edge[:9] - target).max() < 30  # observed: the border
-    assert np.abs(edge[11:] - target).max(axis=-1).min() > 30  # forecast: none
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["walk.mp4"]  # no temporary file left
+def test_each_panel_shows_its_body_in_its_colour(cmu_video, cmu_rollout, tmp_path, monkeypatch):
+    plan = sim_video.prepare(cmu_rollout, SIZE)
+    assert [b.title.name for b in plan.bodies] == ["ground truth", "noisy"]
+    counts = _panel_counts(cmu_video, plan)
+    _hidden_bodies(monkeypatch)
+    empty = _panel_counts(sim_video.render(cmu_rollout, tmp_path / "empty.mp4", size=SIZE,
+                                           progress=False), plan)  # fmt: skip
+    # The floor and sky alone have (almost) no body pixels; every panel, every frame, has a body.
+    assert empty.max() < 10
+    assert counts.min() > 150
+    # Observed frames: both bodies in the neutral colour; forecast frames: the method's colour in
+    # its own panel only, the ground truth near-white.
+    (truth_rows, truth_cols), (noisy_rows, noisy_cols) = _viewports(plan)
+    frames = list(_frames(cmu_video))
+    first_forecast = int(np.flatnonzero(plan.timeline.clock >= 0)[0])
+    assert max(_colour_pixels(f[noisy_rows, noisy_cols], ORANGE) for f in
+               frames[: first_forecast - 1]) < 5  # fmt: skip
+    assert min(_colour_pixels(f[noisy_rows, noisy_cols], ORANGE) for f in
+               frames[first_forecast + 1 :]) > 100  # fmt: skip
+    assert max(_colour_pixels(f[truth_rows, truth_cols], ORANGE) for f in frames) < 5
+    bright = [(f[truth_rows, truth_cols].min(axis=-1) > 170).sum() for f in frames]
+    assert min(bright[first_forecast + 1 :]) > 60
+
+
+def test_the_strip_draws_the_timeline_so_far(cmu_rollout, tmp_path):
+    # A report of the rollout's own: the strip and the title bars take its per-second scores.
+    report = Report({"timeline": {"second": [1], "score": [40.0]}})
+    plan = sim_video.prepare(cmu_rollout, SIZE, reports=[report])
+    assert plan.bodies[1].scores == [40.0]
+    out = sim_video.render(cmu_rollout, tmp_path / "walk.mp4", size=SIZE, progress=False,
+                           reports=[report])  # fmt: skip
+    frames = list(_frames(out))
+    strip = [f[-plan.strip.height :, plan.strip.clock_w :] for f in frames]
+    orange = [_colour_pixels(s, ORANGE) for s in strip]
+    first_forecast = int(np.flatnonzero(plan.timeline.clock >= 0)[0])
+    assert max(orange[:first_forecast]) < 3  # nothing drawn before the forecast
+    assert orange[-1] > orange[first_forecast + 3] > 0  # the line grows with the clock
+    with pytest.raises(UserError, match="2 reports for 1 rollouts"):
+        sim_video.prepare(cmu_rollout, SIZE, reports=[report, report])
+
+
+def _shipped_rollouts(species: str, seconds: float = 50.0) -> list[Rollout]:
+    """50 s forecasts by the shipped HMR checkpoint and by zero velocity on the shipped
+    recording, with its continuation as the ground truth."""
+    asset = {"fish": "fish_s6.npz", "mouse": "mouse_s2.npz"}[species]
+    motion = load_path(shipped.data_path(asset))[0]
+    out = []
+    for fc in (Forecaster.load(f"{species}_hmr"),
+               Forecaster.zero_velocity(motion.skeleton, motion.fps)):  # fmt: skip
+        observed = motion.free[: fc.observed]
+        out.append(fc.predict(observed, seconds=seconds, ground_truth=motion.free[fc.observed :]))
+    return out
+
+
+@pytest.mark.parametrize("species", ["fish", "mouse"])
+def test_50_s_forecasts_keep_every_body_in_view(species, tmp_path):
+    rollouts = _shipped_rollouts(species)
+    plan = sim_video.prepare(rollouts, sim_video.DEFAULT_SIZE)
+    assert plan.timeline.clock[-1] >= 49.9
+    # From the cameras: every outline point of every panel projects inside its viewport.
+    shots = plan.scene.shots
+    for i, outline in enumerate(plan.scene.outlines):
+        uv = framing.project(outline, shots.pos[:, i], shots.mat, shots.focal, shots.width,
+                             shots.height)  # fmt: skip
+        assert np.isfinite(uv).all()
+        assert (uv >= 0).all() and (uv[..., 0] <= shots.width).all()
+        assert (uv[..., 1] <= shots.height).all()
+    # One scale: every panel's camera at the same distance from its body.
+    distances = np.linalg.norm(shots.pos - plan.scene.outlines[0].mean(1)[:, None], axis=-1)
+    assert np.ptp(distances[:, 0]) < 0.5 * distances[:, 0].mean()
+    # From the pixels of the video rendered with the defaults: a body in every panel, every frame.
+    out = sim_video.render(rollouts, tmp_path / f"{species}.mp4", progress=False)
+    counts = _panel_counts(out, plan)
+    assert counts.shape == (plan.timeline.frames, 3)
+    assert counts.min() > 100, np.unravel_index(counts.argmin(), counts.shape)
+
+
+def test_cameras_follow_a_body_that_jumps():
+    # A body that walks, then teleports 20 sizes away: the camera may not lose it at the jump.
+    t = np.arange(200)[:, None, None]
+    points = np.concatenate([np.zeros((200, 1, 3)), np.ones((200, 1, 3))], axis=1) + 0.01 * t
+    points[100:, :, 0] += 20.0
+    R = framing.axes(np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]), 45.0, 0.0)
+    shots = framing.follow([points, points * 0.5], R, 25.0, 200, 150, 0.1, 0.5)
+    for i, p in enumerate([points, points * 0.5]):
+        uv = framing.project(p, shots.pos[:, i], shots.mat, shots.focal, 200, 150)
+        assert (uv >= 0).all() and (uv[..., 0] <= 200).all() and (uv[..., 1] <= 150).all()
+    # Far from the jump the camera moves smoothly: no step bigger than the body's.
+    steps = np.linalg.norm(np.diff(shots.pos[:60, 0], axis=0), axis=-1)
+    assert steps.max() < 0.05
+
+
+def test_grid_fits_the_frame():
+    for n in range(1, 7):
+        g = framing.grid(n, 640, 480, 20, 80)
+        assert g.cols * g.rows >= n
+        x, y = g.origin(n - 1)
+        assert x + g.width <= 640 and y + g.height <= 480 - 80
+    assert (framing.grid(4, 640, 480, 20, 80).cols, framing.grid(3, 640, 480, 20, 80).rows) == (
+        2,
+        2,
+    )
+    with pytest.raises(UserError, match="too small"):
+        sim_video.layout(6, 16, 16)
+
+
+def test_animal_shapes_have_head_and_tail_where_the_data_put_them():
+    up = np.array([0.0, 0.0, 1.0])
+    fish = skeletons.get("fish")
+    chain = np.zeros((1, fish.num_joints, 3))
+    chain[0, :, 0] = np.cumsum(fish.lengths)  # snout at x = 0, the tail towards +x
+    placed = shapes.for_species("fish", fish.lengths[1:]).poses(chain, up, -1e3)
+    eyes = [
+        k for k, p in enumerate(shapes.fish(fish.lengths[1:]).parts) if p.material == "hmrsim_eye"
+    ]
+    assert all(placed.pos[0, k, 0] < 0.1 * fish.size for k in eyes)  # eyes at the snout
+    assert placed.outline[0, :, 0].max() > chain[0, -1, 0] + 0.1 * fish.size  # a tail fin
+    mouse = skeletons.get("mouse")
+    spine = np.zeros((1, mouse.num_joints, 3))
+    spine[0, :, 0] = np.cumsum(mouse.lengths)  # tail base at 0, the nose towards +x
+    shape = shapes.for_species("mouse", mouse.lengths[1:])
+    placed = shape.poses(spine, up, -0.1 * mouse.size)
+    ears = [k for k, p in enumerate(shape.parts) if p.material == "hmrsim_skin"
+            and p.kind == shapes._ELLIPSOID and p.size[0] < p.size[1]]  # fmt: skip
+    assert len(ears) == 2 and all(placed.pos[0, k, 2] > 0.05 * mouse.size for k in ears)
+    assert all(placed.pos[0, k, 0] > spine[0, -2, 0] for k in ears)  # on the head
+    tail_tip = placed.outline[0, -1]
+    assert tail_tip[0] < -0.5 * mouse.size and tail_tip[2] < 0  # behind, down on the floor
+    assert shapes.for_species("human", np.ones(3)) is None
 
 
 def test_positions_rollout_as_gif(mouse_rollout, tmp_path):
-    bodies, notes, has_truth = sim_video._bodies([mouse_rollout])
-    assert has_truth and [b.label for b in bodies] == ["ground truth", "tracks (fitted)"]
-    assert len(notes) == 1 and "fitted to the skeleton" in notes[0]
+    plan = sim_video.prepare(mouse_rollout, (160, 120))
+    assert [b.title.name for b in plan.bodies] == ["ground truth", "tracks (fitted)"]
     out = tmp_path / "mouse.gif"
     assert main(["render", str(_save(mouse_rollout, tmp_path / "m.npz")), "-o", str(out),
                  "--size", "160x120", "--quiet"]) == 0  # fmt: skip
@@ -137,31 +278,40 @@ def _save(rollout: Rollout, path: Path) -> Path:
     return path
 
 
-def test_two_rollouts_share_the_scene_and_the_ground_truth_once(cmu_rollout, tmp_path, capsys):
+def test_two_rollouts_share_the_video_and_the_ground_truth_once(cmu_rollout, tmp_path):
     other = Rollout(cmu_rollout.skeleton, cmu_rollout.fps, cmu_rollout.observed,
                     np.repeat(cmu_rollout.observed[-1:], 25, axis=0), "zero_velocity")  # fmt: skip
-    bodies, _, _ = sim_video._bodies([cmu_rollout, other])
-    assert [b.label for b in bodies] == ["ground truth", "noisy", "zero_velocity"]
+    plan = sim_video.prepare([cmu_rollout, other], SIZE)
+    assert [b.title.name for b in plan.bodies] == ["ground truth", "noisy", "zero_velocity"]
     a, b = _save(cmu_rollout, tmp_path / "a.npz"), _save(other, tmp_path / "b.npz")
     out = tmp_path / "both.mp4"
     code = main(["render", str(a), str(b), "-o", str(out), "--size", "160x120", "--fps", "15",
                  "--quiet"])  # fmt: skip
     assert code == 0
-    # The longer forecast sets the length: 10 observed + 25 forecast frames at 30 fps, at 15 fps.
-    assert imageio_ffmpeg.count_frames_and_secs(str(out))[0] == round(35 / 30 * 15)
+    # The longer forecast sets the length: 9 observed (after the T-pose) + 25 forecast frames at
+    # 30 fps, shown at 15 fps.
+    assert imageio_ffmpeg.count_frames_and_secs(str(out))[0] == round(34 / 30 * 15)
+
+
+def test_video_fps_is_a_whole_fraction_of_the_rollout_at_most_30():
+    assert [sim_video._video_fps(f) for f in (25.0, 30.0, 50.0, 60.0, 120.0)] == [
+        25.0, 30.0, 25.0, 30.0, 30.0,
+    ]  # fmt: skip
 
 
 def test_a_failed_render_leaves_no_file_and_keeps_the_old_one(cmu_rollout, tmp_path, monkeypatch):
     out = tmp_path / "walk.mp4"
     out.write_bytes(b"the previous video")
     calls = []
+    draw = sim_video.overlay.Strip.draw
 
     def crash(*args, **kwargs):
         calls.append(1)
         if len(calls) == 5:
             raise RuntimeError("boom")
+        return draw(*args, **kwargs)
 
-    monkeypatch.setattr(sim_video, "_overlay", crash)
+    monkeypatch.setattr(sim_video.overlay.Strip, "draw", crash)
     with pytest.raises(RuntimeError, match="boom"):
         sim_video.render(cmu_rollout, out, size=SIZE, progress=False)
     assert out.read_bytes() == b"the previous video"
@@ -192,6 +342,7 @@ def test_no_opengl_is_one_user_error_naming_the_packages(cmu_rollout, tmp_path, 
         (["-o", "{tmp}/x.mp4", "--size", "640by480"], "expected WIDTHxHEIGHT"),
         (["-o", "{tmp}/x.mp4", "--size", "161x120"], "even width and height"),
         (["-o", "{tmp}/x.mp4", "--size", "8x8"], "16 to 4096"),
+        (["-o", "{tmp}/x.mp4", "--size", "16x16"], "too small"),
         (["-o", "{tmp}/x.mp4", "--fps", "0"], "must be positive"),
     ],
 )
@@ -210,10 +361,14 @@ def test_cli_rejects_rollouts_of_different_skeletons(cmu_rollout, mouse_rollout,
     assert code == 2 and "must share their skeleton" in err and "'mouse'" in err
 
 
-def test_bench_runs_small(monkeypatch):
+def test_bench_runs_small():
     from bench import render as bench
 
     result = bench.run(frames=12, size=(160, 120), bodies=2, cores=1)
     assert result["frames"] == 12 + bench.OBSERVED and result["cores"] == 1
-    assert result["seconds"] > 0 and result["target_s"] is None
-    assert "frames" in bench.format_table(result)
+    assert result["seconds"] > 0 and result["target_per_50s"] is None
+    assert result["seconds_per_50s"] == pytest.approx(
+        result["seconds"] * 50 / result["video_seconds"]
+    )
+    table = bench.format_table(result)
+    assert "per 50 s of video" in table and "frames" in table
