@@ -219,10 +219,15 @@ def mouse(lengths: np.ndarray) -> Shape:
     def place(points: np.ndarray, up: np.ndarray, floor: float) -> Placed:
         F = _frames(points, up)
         n = points.shape[1]
-        items = []
-        for a, b in ((0, n - 3), (1, n - 2)):  # the trunk (joints 0 .. n-2), overlapping
+        items, sides = [], []
+        for k, (a, b) in enumerate(((0, n - 3), (1, n - 2))):  # the trunk, overlapping
             ends = np.stack([points[:, a], points[:, b]], 1)
-            items.append((ends.mean(1), _frames(ends, up)[:, 0]))
+            centre, axes = ends.mean(1), _frames(ends, up)[:, 0]
+            items.append((centre, axes))
+            # The trunk's flanks, back and belly: the outline the camera keeps in view.
+            for i in (1, 2):
+                for sign in (1.0, -1.0):
+                    sides.append(centre + sign * parts[k].size[i] * axes[..., i])
         neck, H = points[:, -2], F[:, -1]
         x, y, z = H[..., 0], H[..., 1], H[..., 2]
         items += [
@@ -243,9 +248,9 @@ def mouse(lengths: np.ndarray) -> Shape:
             axis = _unit(b - a, up)
             across = _unit(np.cross(up, axis), F[:, 0, :, 1])
             items.append(((a + b) / 2, np.stack([across, np.cross(axis, across), axis], -1)))
-        return _pack(items, [points, *ears, tail[:, -1]])
+        return _pack(items, [points, *sides, *ears, tail[:, -1]])
 
-    return Shape(parts, place, 0.2 * L)
+    return Shape(parts, place, 0.12 * L)  # an ear's rim from its tip
 
 
 def _tail(base: np.ndarray, back: np.ndarray, up: np.ndarray, lowest: float, seg: float):

@@ -413,7 +413,12 @@ def _scene(bodies: list[_Body], timeline: _Timeline, skeleton: Skeleton, fps: fl
     outlines = [f if p is None else p.outline for f, p in zip(frames, placed, strict=True)]
     allp = np.concatenate([o.reshape(-1, 3) for o in outlines])
     centre = (allp.min(0) + allp.max(0)) / 2
-    half = float(np.max(np.linalg.norm(allp - centre, axis=1))) + 20.0 * skeleton.size
+    # The floor reaches past every body by more than the view from its camera spans, however
+    # high a forecast takes it (fish forecasts can leave the tank by many lengths).
+    across = allp - centre
+    across -= np.outer(across @ up, up)
+    height_max = float((allp @ up).max()) - floor
+    half = float(np.linalg.norm(across, axis=1).max()) + 4.0 * height_max + 20.0 * skeleton.size
     model = _scene_model(skeleton, shape, grid.viewport, half, centre, floor)
     if drive.layout(model, skeleton).root != drive.layout(probe, skeleton).root:
         raise UserError(f"render model of {skeleton.name!r} does not match its simulation model")
