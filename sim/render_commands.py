@@ -1,6 +1,6 @@
-"""``hmrsim render``: a video of one or more Rollout files (ground truth and forecasts side by
-side); the work is :func:`sim.video.render`, imported only when the command runs (so that
-``hmrsim --help`` opens no OpenGL library)."""
+"""``hmrsim render``: a video of one or more Rollout files (the ground truth and each forecast in
+its own panel, the per-second naturalness under them); the work is :func:`sim.video.render`,
+imported only when the command runs (so that ``hmrsim --help`` opens no OpenGL library)."""
 
 from __future__ import annotations
 
@@ -51,15 +51,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "render",
         help="render Rollout files into a video (.mp4 or .gif)",
         description=(
-            "Render the ground truth and the forecasts of one or more Rollout files side by side "
-            "in one MuJoCo scene (offscreen: MUJOCO_GL=egl unless set, OSMesa as fallback). All "
+            "Render the ground truth and the forecasts of one or more Rollout files, each in its "
+            "own panel with a camera that follows it, with the per-second naturalness score "
+            "(against the shipped statistics of real motion) in the title bars and in a strip "
+            "under the panels (offscreen: MUJOCO_GL=egl unless set, OSMesa as fallback). All "
             "rollouts must share their skeleton; the ground truth is shown once, from the first "
             "rollout that has it; rollouts are aligned on their first forecast frame."
         ),
         epilog=(
             "examples:\n"
             "  hmrsim render walk_hmr.npz -o walk.mp4\n"
-            "  hmrsim render walk_hmr.npz walk_res_gru.npz -o walk.gif --size 320x240 "
+            "  hmrsim render walk_hmr.npz walk_res_gru.npz -o walk.gif --size 480x360 "
             "--seconds 10"
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -67,7 +69,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("rollouts", nargs="+", metavar="ROLLOUT.npz", help="Rollout files")
     p.add_argument("-o", "--output", required=True, help="video to write: .mp4 (H.264) or .gif")
     p.add_argument("--size", default="640x480", help="WIDTHxHEIGHT in pixels (default 640x480)")
-    p.add_argument("--fps", type=float, help="frame rate of the video (default: the rollout's)")
+    p.add_argument("--fps", type=float,
+                   help="frame rate of the video (default: the rollout's, or a whole "
+                        "fraction of it at most 30)")  # fmt: skip
     p.add_argument("--seconds", type=float, help="keep only the first S seconds of the video")
     p.add_argument("--shadows", action="store_true", help="cast shadows (slower)")
     p.add_argument("--reflections", action="store_true", help="reflect the bodies in the floor")

@@ -16,22 +16,20 @@ naturalness under them.
   colour and the title bars say ``observed``; rollouts are aligned on their first forecast
   frame. A recording that opens on a rest pose (CMU's first frame is a T-pose) starts the video
   after it. Position-space rollouts are shown fitted to the skeleton (``(fitted)``);
-* one offscreen :class:`mujoco.Renderer` the size of a panel, ``MUJOCO_GL=egl`` unless the user
-  chose a backend (Mesa's llvmpipe on a machine without a GPU), OSMesa as the fallback; neither
-  working is one :class:`~forecast.errors.UserError` naming the system packages to install;
+* one offscreen :class:`mujoco.Renderer` the size of a panel (:mod:`sim.offscreen`), one model
+  for all panels (:mod:`sim.scene`);
 * frames streamed to ffmpeg (imageio-ffmpeg's binary) one at a time into a temporary file that
   replaces the output only when the video is complete.
 
 Speed (``bench/render.py``): only ``mj_kinematics`` per panel and frame, the video at most
-30 fps (rollouts at 50 or 60 fps are shown at every 2nd frame), and a render model tuned for a
-software rasteriser: a floor of a few large quads, a small sky, coarse round geoms.
+30 fps (rollouts at 50 or 60 fps are shown at every 2nd frame), a render model tuned for a
+software rasteriser, and text and the strip's plot drawn once and blended.
 """
 
 from __future__ import annotations
 
 import math
 import os
-import sys
 import tempfile
 import time
 from collections.abc import Sequence
@@ -45,7 +43,9 @@ from tqdm import tqdm
 from forecast.errors import UserError
 from forecast.rollout import Rollout
 from forecast.skeleton import Skeleton
-from sim import drive, framing, mjcf, overlay, poses, shapes
+from sim import drive, framing, overlay, poses, shapes
+from sim.offscreen import open_renderer
+from sim.scene import Scene, build
 
 FORMATS = (".mp4", ".gif")
 MAX_SIDE = 4096
@@ -65,87 +65,6 @@ PALETTE = (
     (0.84, 0.37, 0.00),  # vermillion
     (0.00, 0.45, 0.70),  # blue
 )
-# A neutral slate floor: every palette colour stands out on it, the near-white most.
-FLOOR_RGB = ((0.17, 0.19, 0.22), (0.25, 0.27, 0.31))
-
-_FLOOR_TILE = 1.0 / 6.0  # checker square, as a fraction of the skeleton size
-# Camera elevation and azimuth (from straight ahead of the heading), by species: a human
-# from near eye level, animals from above, where their outline shows.
-_VIEW = {"human": (12.0, 25.0), "fish": (45.0, 0.0), "mouse": (45.0, 20.0)}
-_VIEW_OTHER = (45.0, 0.0)
-
-# ---------------------------------------------------------------------- OpenGL context
-
-_GL_PACKAGES = {
-    "egl": "Mesa's EGL (Debian/Ubuntu: apt-get install libegl1 libegl-mesa0; "
-    "Fedora: dnf install mesa-libEGL)",
-    "osmesa": "OSMesa (Debian/Ubuntu: apt-get install libosmesa6; Fedora: dnf install "
-    "mesa-libOSMesa)",
-    "glfw": "a display for GLFW (for offscreen rendering leave MUJOCO_GL unset or set it to egl)",
-}
-_working_backend: str | None = None
-
-
-def _gl_class(backend: str) -> type:
-    if backend == "egl":
-        from mujoco.egl import GLContext
-    elif backend == "osmesa":
-        from mujoco.osmesa import GLContext
-    elif backend == "glfw":
-        from mujoco.glfw import GLContext
-    else:
-        raise UserError(f"MUJOCO_GL={backend!r}: rendering supports egl, osmesa or glfw")
-    return GLContext
-
-
-def _forget_pyopengl() -> None:
-    """Let PyOpenGL choose its platform again: it fixes one (from PYOPENGL_PLATFORM, which
-    MuJoCo's EGL module sets) on first import, and an OSMesa context cannot be made on it."""
-    for name in list(sys.modules):
-        if name == "OpenGL" or name.startswith(("OpenGL.", "mujoco.egl", "mujoco.osmesa")):
-            del sys.modules[name]
-
-
-def _open_renderer(model: mujoco.MjModel, height: int, width: int) -> mujoco.Renderer:
-    """An offscreen Renderer on the first backend that works: ``$MUJOCO_GL`` when the user set
-    it, else EGL and then OSMesa."""
-    global _working_backend
-    user_gl = os.environ.get("MUJOCO_GL", "").strip().lower()
-    if _working_backend:
-        backends = [_working_backend]
-    elif user_gl:
-        backends = [user_gl]
-    else:
-        backends = ["egl", "osmesa"]
-        os.environ["MUJOCO_GL"] = "egl"  # so that child processes and later imports agree
-    user_platform = "PYOPENGL_PLATFORM" in os.environ
-    # The Renderer takes its context class from this module at construction time; MuJoCo
-    # picks it when it is first imported, from MUJOCO_GL, which may have been unset then.
-    gl_module = sys.modules[mujoco.Renderer.__module__].gl_context
-    failures = []
-    for backend in backends:
-        try:
-            cls = _gl_class(backend)
-            if getattr(gl_module, "GLContext", None) is not cls:
-                gl_module.GLContext = cls
-            renderer = mujoco.Renderer(model, height, width)
-        except UserError:
-            raise
-        except Exception as exc:  # each backend fails in its own way (ImportError, FatalError...)
-            reason = str(exc).strip().splitlines()[0] if str(exc).strip() else repr(exc)
-            failures.append(f"{backend}: {reason}")
-            if not user_platform and backend == "egl" and "osmesa" in backends:
-                _forget_pyopengl()
-                os.environ["PYOPENGL_PLATFORM"] = "osmesa"
-                os.environ["MUJOCO_GL"] = "osmesa"
-            continue
-        _working_backend = backend
-        return renderer
-    needs = "; or ".join(_GL_PACKAGES.get(b, b) for b in backends)
-    raise UserError(
-        f"cannot open an offscreen OpenGL context ({'; '.join(failures)}); install {needs}"
-    )
-
 
 # ---------------------------------------------------------------------- bodies
 
@@ -265,14 +184,13 @@ class _Timeline:
 
 
 def _timeline(bodies: list[_Body], fps: float, seconds: float | None) -> _Timeline:
-    t_f = max(b.observed / b.fps for b in bodies)
     start = max(_rest_frames(b) / b.fps - b.observed / b.fps for b in bodies)
     end = max((len(b.qpos) - b.observed) / b.fps for b in bodies)
     N = max(1, int(round((end - start) * fps)))
     if seconds is not None:
         N = min(N, max(1, int(round(seconds * fps))))
     # Video frames at whole steps of 1/fps from the first forecast frame (clock 0).
-    first = math.ceil(start * fps - 1e-9) if t_f > 0 else 0
+    first = math.ceil(start * fps - 1e-9)
     clock = (first + np.arange(N)) / fps
     # Nearest frame: rollouts at other frame rates than the video's are sampled, not blended.
     index = np.stack([
@@ -286,149 +204,6 @@ def _video_fps(rollout_fps: float) -> float:
     """The rollout's rate, or an integer fraction of it at most :data:`MAX_FPS`, so that every
     video frame is a rollout frame, evenly spaced."""
     return rollout_fps / max(1, math.ceil(rollout_fps / MAX_FPS - 1e-9))
-
-
-# ---------------------------------------------------------------------- scene
-
-
-def _scene_model(skeleton: Skeleton, shape: shapes.Shape | None, viewport: tuple[int, int],
-                 half: float, centre: np.ndarray, floor: float) -> mujoco.MjModel:  # fmt: skip
-    """The skeleton's model with what rendering needs: a camera we place ourselves, one
-    material for the bodies (recoloured per panel), the render-only body parts, a floor of few
-    large quads under everything the bodies reach (``half`` around ``centre``), a small sky."""
-    spec = mujoco.MjSpec.from_string(mjcf.model_xml(skeleton))
-    for tex in spec.textures:
-        if tex.name == "skybox":
-            tex.width, tex.height = 64, 64  # a smooth gradient needs no resolution
-        elif tex.name == "grid":
-            tex.rgb1, tex.rgb2 = FLOOR_RGB
-            tex.markrgb = FLOOR_RGB[1]
-    if shape is not None:
-        shapes.add_parts(spec, shape)
-    else:
-        spec.add_material(name=shapes.BODY, rgba=[0.5, 0.5, 0.5, 1.0], specular=0.3,
-                          shininess=0.3)  # fmt: skip
-    spec.worldbody.add_camera(name="hmrsim_view", fovy=framing.FOVY_DEG)
-    model = spec.compile()
-    parts = np.array([model.body(i).name.startswith(shapes.PREFIX) for i in range(model.nbody)])
-    calibrated = np.flatnonzero((model.geom_bodyid > 0) & ~parts[model.geom_bodyid])
-    if shape is not None:
-        model.geom_group[calibrated] = 4  # a group the scene does not draw: the parts show
-    else:
-        model.geom_matid[calibrated] = model.material(shapes.BODY).id
-        model.geom_rgba[calibrated] = (0.5, 0.5, 0.5, 1.0)  # "unset": the material's shows
-    _floor(model, skeleton.size, half, centre, floor)
-    width, height = viewport
-    q = model.vis.quality
-    q.offsamples = 0 if height <= 480 else 4  # multisampling doubles llvmpipe's time
-    q.numslices, q.numstacks = (16, 8) if height <= 480 else (24, 12)
-    model.vis.global_.offwidth = max(model.vis.global_.offwidth, width)
-    model.vis.global_.offheight = max(model.vis.global_.offheight, height)
-    # Clipping distances are in units of the model's extent; the floor's far edge must show.
-    model.vis.map.zfar = max(model.vis.map.zfar, 4.0 * half / model.stat.extent)
-    return model
-
-
-def _floor(model: mujoco.MjModel, size: float, half: float, centre: np.ndarray,
-           height: float) -> None:  # fmt: skip
-    """The floor under the bodies: level, at ``height`` along the vertical, moved in its plane
-    under ``centre`` and ``half`` wide; checker squares a sixth of the skeleton."""
-    floor = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
-    if floor < 0:
-        return
-    up = _up(model)
-    model.geom_pos[floor] = centre - (centre @ up - height) * up
-    model.geom_quat[floor] = poses.quaternions(_level_frame(up))
-    # The third size is the spacing of the quads the plane is drawn with: two a side.
-    model.geom_size[floor] = (half, half, half)
-    mat = model.geom_matid[floor]
-    if mat >= 0:
-        model.mat_texrepeat[mat] = (1.0 / (2 * _FLOOR_TILE * size),) * 2  # 2x2 squares each
-        model.mat_reflectance[mat] = 0.0
-
-
-def _level_frame(up: np.ndarray) -> np.ndarray:
-    """A rotation whose z axis is ``up`` (columns x, y, z)."""
-    x = np.cross([0.0, 1.0, 0.0] if abs(up[1]) < 0.9 else [1.0, 0.0, 0.0], up)
-    x /= np.linalg.norm(x)
-    return np.stack([x, np.cross(up, x), up], axis=-1)
-
-
-def _up(model: mujoco.MjModel) -> np.ndarray:
-    up = _numeric(model, "up", np.array([0.0, 1.0, 0.0]))
-    return up / np.linalg.norm(up)
-
-
-def _numeric(model: mujoco.MjModel, name: str, default):
-    value = mjcf.custom_numeric(model, name)
-    return default if value is None or value.size == 0 else np.asarray(value, dtype=np.float64)
-
-
-def _heading(bodies: list[_Body], up: np.ndarray, species: str, size: float) -> np.ndarray:
-    """The direction the bodies travel (horizontal unit vector): the principal axis of their
-    root paths, pointing along the net displacement; for bodies that stay put, a human's
-    facing (+z in these data) or an animal's long axis."""
-    roots = np.concatenate([b.positions[:, 0] for b in bodies])
-    flat = roots - np.outer(roots @ up, up)
-    centred = flat - flat.mean(0)
-    _, s, vt = np.linalg.svd(centred, full_matrices=False)
-    w = vt[0] - (vt[0] @ up) * up
-    if s[0] / math.sqrt(len(flat)) > 0.15 * size and np.linalg.norm(w) > 1e-9:
-        net = sum(b.positions[-1, 0] - b.positions[0, 0] for b in bodies)
-        return (w if w @ net >= 0 else -w) / np.linalg.norm(w)
-    if species == "human":
-        w = np.array([0.0, 0.0, 1.0]) - up[2] * up
-    else:
-        axis = np.concatenate([b.positions[:, -1] - b.positions[:, 0] for b in bodies]).mean(0)
-        w = axis - (axis @ up) * up
-    if np.linalg.norm(w) < 1e-9:
-        w = np.cross(up, [1.0, 0.0, 0.0] if abs(up[0]) < 0.9 else [0.0, 1.0, 0.0])
-    return w / np.linalg.norm(w)
-
-
-@dataclass
-class _Scene:
-    """Everything the frame loop needs besides the bodies."""
-
-    model: mujoco.MjModel
-    placed: list[shapes.Placed | None]
-    outlines: list[np.ndarray]  # (F, P, 3) per panel: the points its camera keeps in view
-    shots: framing.Shots
-    grid: framing.Grid
-
-
-def _scene(bodies: list[_Body], timeline: _Timeline, skeleton: Skeleton, fps: float,
-           grid: framing.Grid) -> _Scene:  # fmt: skip
-    probe = mjcf.load_model(skeleton)
-    up = _up(probe)
-    species = mjcf.custom_text(probe, "species") or "generic"
-    shape = shapes.for_species(species, skeleton.lengths[1:])
-    frames = [b.positions[timeline.index[:, i]] for i, b in enumerate(bodies)]
-    # The model's floor, or lower where a body goes lower: seen from above, a floor over a body
-    # would hide it (and a model built for a skeleton other than the built-in one puts its
-    # floor under its neutral pose, not under the data).
-    lowest = min(float((f @ up).min()) for f in frames) - 0.05 * skeleton.size
-    floor = min(float(_numeric(probe, "floor", np.array([np.inf]))[0]), lowest)
-    placed = [None if shape is None else shape.poses(f, up, floor) for f in frames]
-    outlines = [f if p is None else p.outline for f, p in zip(frames, placed, strict=True)]
-    allp = np.concatenate([o.reshape(-1, 3) for o in outlines])
-    centre = (allp.min(0) + allp.max(0)) / 2
-    # The floor reaches past every body by more than the view from its camera spans, however
-    # high a forecast takes it (fish forecasts can leave the tank by many lengths).
-    across = allp - centre
-    across -= np.outer(across @ up, up)
-    height_max = float((allp @ up).max()) - floor
-    half = float(np.linalg.norm(across, axis=1).max()) + 4.0 * height_max + 20.0 * skeleton.size
-    model = _scene_model(skeleton, shape, grid.viewport, half, centre, floor)
-    if drive.layout(model, skeleton).root != drive.layout(probe, skeleton).root:
-        raise UserError(f"render model of {skeleton.name!r} does not match its simulation model")
-    elevation, azimuth = _VIEW.get(species, _VIEW_OTHER)
-    R = framing.axes(up, _heading(bodies, up, species, skeleton.size), elevation, azimuth)
-    # How far the surface reaches past the outline points: a shape's own, or a human's capsules.
-    reach = shape.reach if shape is not None else 0.06 * skeleton.size
-    vw, vh = grid.viewport
-    shots = framing.follow(outlines, R, fps, vw, vh, reach, 0.5 * skeleton.size)
-    return _Scene(model, placed, outlines, shots, grid)
 
 
 # ---------------------------------------------------------------------- output
@@ -485,7 +260,7 @@ class Plan:
     fps: float
     bodies: list[_Body]
     timeline: _Timeline
-    scene: _Scene
+    scene: Scene
     font: overlay.Font
     strip: overlay.Strip
 
@@ -516,7 +291,8 @@ def prepare(
     bodies, missing = _bodies(items, reports)
     timeline = _timeline(bodies, fps, seconds)
     font, grid = layout(len(bodies), width, height)
-    scene = _scene(bodies, timeline, items[0].skeleton, fps, grid)
+    frames = [b.positions[timeline.index[:, i]] for i, b in enumerate(bodies)]
+    scene = build(items[0].skeleton, frames, [b.positions for b in bodies], fps, grid)
     forecast_s = max(float(timeline.clock[-1]), 1.0 / fps)
     lines = [overlay.Line(b.scores, b.rgb, b.truth) for b in bodies]
     strip = overlay.Strip(width, grid.strip, forecast_s, lines, font,
@@ -558,7 +334,7 @@ def render(
     tmp = Path(tmp_name)
     renderer = writer = None
     try:
-        renderer = _open_renderer(plan.scene.model, *reversed(plan.scene.grid.viewport))
+        renderer = open_renderer(plan.scene.model, *reversed(plan.scene.grid.viewport))
         flags = renderer.scene.flags
         flags[mujoco.mjtRndFlag.mjRND_SHADOW] = bool(shadows)
         flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = bool(reflections)

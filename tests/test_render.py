@@ -17,7 +17,7 @@ from forecast.datasets.animals import read_tracks
 from forecast.errors import UserError
 from forecast.forecaster import Forecaster
 from forecast.rollout import Rollout
-from sim import framing, shapes
+from sim import framing, offscreen, scene, shapes
 from sim import video as sim_video
 from sim.cli import main
 from sim.report import Report
@@ -97,14 +97,14 @@ def _panel_counts(path: Path, plan: sim_video.Plan) -> np.ndarray:
 
 def _hidden_bodies(monkeypatch) -> None:
     """Render the same shots with every body's geoms in a group the scene does not draw."""
-    scene_model = sim_video._scene_model
+    scene_model = scene.scene_model
 
     def hidden(*args, **kwargs):
         model = scene_model(*args, **kwargs)
         model.geom_group[model.geom_bodyid > 0] = 5
         return model
 
-    monkeypatch.setattr(sim_video, "_scene_model", hidden)
+    monkeypatch.setattr(scene, "scene_model", hidden)
 
 
 @pytest.fixture(scope="module")
@@ -195,9 +195,11 @@ def test_50_s_forecasts_keep_every_body_in_view(species, tmp_path):
         assert np.isfinite(uv).all()
         assert (uv >= 0).all() and (uv[..., 0] <= shots.width).all()
         assert (uv[..., 1] <= shots.height).all()
-    # One scale: every panel's camera at the same distance from its body.
-    distances = np.linalg.norm(shots.pos - plan.scene.outlines[0].mean(1)[:, None], axis=-1)
-    assert np.ptp(distances[:, 0]) < 0.5 * distances[:, 0].mean()
+    # One scale: every panel's camera as far from its body (along the view) as the others'.
+    back = shots.mat.reshape(3, 3)[:, 2]
+    depths = [np.median((shots.pos[:, i] - o.mean(1)) @ back)
+              for i, o in enumerate(plan.scene.outlines)]  # fmt: skip
+    assert max(depths) < 1.15 * min(depths)
     # From the pixels of the video rendered with the defaults: a body in every panel, every frame.
     out = sim_video.render(rollouts, tmp_path / f"{species}.mp4", progress=False)
     counts = _panel_counts(out, plan)
@@ -322,9 +324,9 @@ def test_no_opengl_is_one_user_error_naming_the_packages(cmu_rollout, tmp_path, 
     def missing(backend):
         raise ImportError(f"no {backend} here")
 
-    monkeypatch.setattr(sim_video, "_gl_class", missing)
-    monkeypatch.setattr(sim_video, "_forget_pyopengl", lambda: None)
-    monkeypatch.setattr(sim_video, "_working_backend", None)
+    monkeypatch.setattr(offscreen, "_gl_class", missing)
+    monkeypatch.setattr(offscreen, "_forget_pyopengl", lambda: None)
+    monkeypatch.setattr(offscreen, "_working_backend", None)
     monkeypatch.delenv("MUJOCO_GL", raising=False)
     monkeypatch.setenv("PYOPENGL_PLATFORM", "egl")  # restored afterwards, like MUJOCO_GL
     with pytest.raises(UserError) as info:
