@@ -2,8 +2,9 @@
 
 For each species (a CMU walk for the human, the paper's fish and mouse test subjects): observe
 the first 50 frames of a real recording, forecast 50 s with HMR, Res-GRU and zero-velocity, write
-each Rollout file, score every rollout for plausibility, render one side-by-side video (ground
-truth and the forecasts) and plot the score timelines; then ``report.json`` and ``summary.md``.
+each Rollout file, score every rollout for plausibility, render one video (a panel each for the
+ground truth and the forecasts, with their scores) and plot the score timelines; then
+``report.json`` and ``summary.md``.
 """
 
 from __future__ import annotations
@@ -162,7 +163,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description=(
             "Run the whole pipeline on recordings and pretrained checkpoints shipped inside the "
             "package: forecast 50 s with HMR, Res-GRU and zero-velocity, score every rollout, "
-            "render one side-by-side video per species, and write report.json and summary.md."
+            "render one video per species (a panel per body, with its per-second naturalness), "
+            "and write report.json and summary.md."
         ),
     )
     p.add_argument("--out", default="demo_out", help="output folder (default demo_out)")
