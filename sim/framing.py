@@ -63,7 +63,7 @@ def grid(n: int, width: int, height: int, title: int, strip: int) -> Grid:
         if best is None or picture > best[0] + 1e-9:
             best = (picture, cols, rows, w, h)
     if best is None:
-        raise ValueError(f"{width}x{height} is too small for {n} panels")
+        raise ValueError(f"too small for {n} panel{'s' * (n != 1)}")
     _, cols, rows, w, h = best
     used_w = cols * w + gap * (cols - 1)
     used_h = rows * h + gap * (rows - 1)

@@ -151,8 +151,8 @@ class Strip:
                  note: str | None):  # fmt: skip
         self.width, self.height, self.seconds = width, height, max(seconds, 1e-6)
         self.font = font
-        self.clock_w = font.width("forecast +00.0 s") + 8
-        plot_w = max(width - self.clock_w, 16)
+        self.clock_w = min(font.width("forecast +00.0 s") + 8, width // 3)
+        plot_w = width - self.clock_w
         empty, full, self._x0, self._x1 = _plot(plot_w, height, self.seconds, lines, note)
         self._empty, self._full = empty, full
         self._cols = np.arange(plot_w)

@@ -382,13 +382,7 @@ def _frames(renderer: mujoco.Renderer, plan: Plan, height: int, writer,
             progress: bool) -> None:  # fmt: skip
     """The frame loop: per panel only ``mj_kinematics`` and one render of the panel's
     viewport; one scene, option and camera for the whole video."""
-    scene, bodies, timeline, font, strip = (
-        plan.scene,
-        plan.bodies,
-        plan.timeline,
-        plan.font,
-        plan.strip,
-    )
+    scene, timeline, strip = plan.scene, plan.timeline, plan.strip
     model, grid, shots = scene.model, scene.grid, scene.shots
     mats = {name: model.material(name).id for name in shapes.MATERIALS if _has(model, name)}
     cam_id = model.camera("hmrsim_view").id
@@ -409,7 +403,7 @@ def _frames(renderer: mujoco.Renderer, plan: Plan, height: int, writer,
               leave=False) as bar:  # fmt: skip
         for n in range(timeline.frames):
             clock = float(timeline.clock[n])
-            for i, b in enumerate(bodies):
+            for i, b in enumerate(plan.bodies):
                 t = timeline.index[n, i]
                 data.qpos[:] = b.qpos[t]
                 placed = scene.placed[i]
@@ -425,7 +419,7 @@ def _frames(renderer: mujoco.Renderer, plan: Plan, height: int, writer,
                 renderer.render(out=view)
                 x, y = grid.origin(i)
                 frame[y + grid.title : y + grid.title + H, x : x + W] = view
-                overlay.draw_title(frame, font, b.title, _right_text(b, clock, t), x, y,
+                overlay.draw_title(frame, plan.font, b.title, _right_text(b, clock, t), x, y,
                                    grid.width, grid.title, clock >= 0)  # fmt: skip
             strip.draw(frame, strip_y, clock)
             writer.send(frame)
