@@ -167,8 +167,8 @@ def build(skeleton: Skeleton, frames: list[np.ndarray], paths: list[np.ndarray],
         raise UserError(f"render model of {skeleton.name!r} does not match its simulation model")
     elevation, azimuth = VIEW.get(species, VIEW_OTHER)
     R = framing.axes(up, _heading(paths, up, species, skeleton.size), elevation, azimuth)
-    # How far the surface reaches past the outline points: a shape's own, or a human's capsules.
-    reach = shape.reach if shape is not None else 0.06 * skeleton.size
+    # A shape's outline holds its surface; a human's capsules reach past its joints.
+    reach = 0.0 if shape is not None else 0.06 * skeleton.size
     vw, vh = grid.viewport
     shots = framing.follow(outlines, R, fps, vw, vh, reach, 0.5 * skeleton.size)
     return Scene(model, placed, outlines, shots, grid)

@@ -55,14 +55,13 @@ class Placed:
 
     pos: np.ndarray  # (T, K, 3)
     quat: np.ndarray  # (T, K, 4)
-    outline: np.ndarray  # (T, P, 3)
+    outline: np.ndarray  # (T, 8 K, 3): the corners of every part's box
 
 
 @dataclass(frozen=True)
 class Shape:
     parts: list[Part]
     place: Callable[[np.ndarray, np.ndarray, float], Placed]
-    reach: float  # how far the surface may be from the outline points
 
     def poses(self, positions: np.ndarray, up: np.ndarray, floor: float) -> Placed:
         """Parts placed for joint positions ``(T, J, 3)``, ``up`` the unit vertical and
@@ -99,13 +98,12 @@ def _frames(points: np.ndarray, up: np.ndarray) -> np.ndarray:
     return np.stack([x, y, z], axis=-1)
 
 
-def _along(points: np.ndarray, s: float) -> tuple[np.ndarray, int, float]:
-    """The point at fraction ``s`` of the chain's joints (equal bones: of its length), the bone
-    it lies on and how far along it."""
+def _along(points: np.ndarray, s: float) -> tuple[np.ndarray, int]:
+    """The point at fraction ``s`` of the chain's joints (equal bones: of its length), and the
+    bone it lies on."""
     f = s * (points.shape[1] - 1)
     k = min(int(f), points.shape[1] - 2)
-    t = f - k
-    return points[:, k] + t * (points[:, k + 1] - points[:, k]), k, t
+    return points[:, k] + (f - k) * (points[:, k + 1] - points[:, k]), k
 
 
 def _turn(frames: np.ndarray, axis: int, degrees: float) -> np.ndarray:
@@ -117,10 +115,19 @@ def _turn(frames: np.ndarray, axis: int, degrees: float) -> np.ndarray:
     return frames @ R
 
 
-def _pack(items: list[tuple[np.ndarray, np.ndarray]], outline: list[np.ndarray]) -> Placed:
+_CORNERS = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=float)
+
+
+def _pack(parts: list[Part], items: list[tuple[np.ndarray, np.ndarray]]) -> Placed:
+    """Poses ``items`` (a position and axes per part) as mocap arrays, and the outline: the
+    corners of each part's box. A view (a convex frustum) that holds them holds the body."""
     pos = np.stack([p for p, _ in items], axis=1)
-    quat = poses.quaternions(np.stack([f for _, f in items], axis=1))
-    return Placed(pos, quat, np.concatenate([o if o.ndim == 3 else o[:, None] for o in outline], 1))
+    axes = np.stack([f for _, f in items], axis=1)  # (T, K, 3, 3), axes as columns
+    half = np.array([p.size if p.kind == _ELLIPSOID else
+                     (p.size[0], p.size[0], p.size[1] + p.size[0]) for p in parts])  # fmt: skip
+    corners = np.einsum("tkij,kcj->tkci", axes, _CORNERS[None] * half[:, None])
+    outline = (pos[:, :, None] + corners).reshape(len(pos), -1, 3)
+    return Placed(pos, poses.quaternions(axes), outline)
 
 
 # ---------------------------------------------------------------------- fish
@@ -163,27 +170,25 @@ def fish(lengths: np.ndarray) -> Shape:
         items.append((snout + head[0] * x0, F[:, 0]))
         half = _FISH_WIDTH * L * g0 / 2
         for side in (1.0, -1.0):
-            items.append((snout + 0.065 * L * x0 + side * 0.95 * half * y0 + 0.02 * L * z0,
-                          F[:, 0]))  # fmt: skip
-        fin_at, k, _ = _along(points, 0.22)
+            eye = snout + 0.065 * L * x0 + side * 0.95 * half * y0 + 0.02 * L * z0
+            items.append((eye, F[:, 0]))
+        fin_at, k = _along(points, 0.22)
         g = float(np.interp(0.22, _FISH_S, _FISH_G))
         for side in (1.0, -1.0):
             fin = _turn(F[:, k], 2, side * 50.0)  # swept back, out to the side
             pos = fin_at + side * (_FISH_WIDTH * L * g / 2 + 0.05 * L) * F[:, k, :, 1]
             items.append((pos - 0.04 * L * F[:, k, :, 2], fin))
-        back, k, _ = _along(points, 0.45)
+        back, k = _along(points, 0.45)
         g = float(np.interp(0.45, _FISH_S, _FISH_G))
         items.append((back + (_FISH_HEIGHT * L * g / 2 + 0.01 * L) * F[:, k, :, 2], F[:, k]))
         tip, last = points[:, -1], F[:, -1]
-        lobes = []
         for side in (1.0, -1.0):
             lobe = _turn(last, 1, -side * 30.0)  # a forked fin in the fish's vertical plane
             centre = tip + 0.09 * L * lobe[..., 0]
             items.append((centre, lobe))
-            lobes.append(tip + 0.22 * L * lobe[..., 0])
-        return _pack(items, [points, *lobes])
+        return _pack(parts, items)
 
-    return Shape(parts, place, 0.07 * L)
+    return Shape(parts, place)
 
 
 # ---------------------------------------------------------------------- mouse
@@ -219,15 +224,10 @@ def mouse(lengths: np.ndarray) -> Shape:
     def place(points: np.ndarray, up: np.ndarray, floor: float) -> Placed:
         F = _frames(points, up)
         n = points.shape[1]
-        items, sides = [], []
-        for k, (a, b) in enumerate(((0, n - 3), (1, n - 2))):  # the trunk, overlapping
+        items = []
+        for a, b in ((0, n - 3), (1, n - 2)):  # the trunk (joints 0 .. n-2), overlapping
             ends = np.stack([points[:, a], points[:, b]], 1)
-            centre, axes = ends.mean(1), _frames(ends, up)[:, 0]
-            items.append((centre, axes))
-            # The trunk's flanks, back and belly: the outline the camera keeps in view.
-            for i in (1, 2):
-                for sign in (1.0, -1.0):
-                    sides.append(centre + sign * parts[k].size[i] * axes[..., i])
+            items.append((ends.mean(1), _frames(ends, up)[:, 0]))
         neck, H = points[:, -2], F[:, -1]
         x, y, z = H[..., 0], H[..., 1], H[..., 2]
         items += [
@@ -235,11 +235,9 @@ def mouse(lengths: np.ndarray) -> Shape:
             (neck + 0.78 * head_len * x - 0.01 * L * z, H),
             (points[:, -1], H),
         ]
-        ears = []
         for side in (1.0, -1.0):
             pos = neck + 0.3 * head_len * x + side * 0.11 * L * y + 0.13 * L * z
             items.append((pos, _turn(H, 0, side * 25.0)))
-            ears.append(pos + 0.08 * L * z)
         for side in (1.0, -1.0):
             items.append((neck + 0.62 * head_len * x + side * 0.09 * L * y + 0.05 * L * z, H))
         tail = _tail(points[:, 0], -F[:, 0, :, 0], up, floor + radii[0], seg)
@@ -248,9 +246,9 @@ def mouse(lengths: np.ndarray) -> Shape:
             axis = _unit(b - a, up)
             across = _unit(np.cross(up, axis), F[:, 0, :, 1])
             items.append(((a + b) / 2, np.stack([across, np.cross(axis, across), axis], -1)))
-        return _pack(items, [points, *sides, *ears, tail[:, -1]])
+        return _pack(parts, items)
 
-    return Shape(parts, place, 0.12 * L)  # an ear's rim from its tip
+    return Shape(parts, place)
 
 
 def _tail(base: np.ndarray, back: np.ndarray, up: np.ndarray, lowest: float, seg: float):

@@ -256,8 +256,11 @@ def test_animal_shapes_have_head_and_tail_where_the_data_put_them():
             and p.kind == shapes._ELLIPSOID and p.size[0] < p.size[1]]  # fmt: skip
     assert len(ears) == 2 and all(placed.pos[0, k, 2] > 0.05 * mouse.size for k in ears)
     assert all(placed.pos[0, k, 0] > spine[0, -2, 0] for k in ears)  # on the head
-    tail_tip = placed.outline[0, -1]
-    assert tail_tip[0] < -0.5 * mouse.size and tail_tip[2] < 0  # behind, down on the floor
+    tail_end = placed.pos[0, -1]  # the last of the tail's capsules
+    assert tail_end[0] < -0.5 * mouse.size and tail_end[2] < 0  # behind, down on the floor
+    # The outline is every part's box: it holds each part's centre and reaches past it.
+    assert placed.outline.shape == (1, 8 * len(shape.parts), 3)
+    assert placed.outline[0, :, 0].min() < tail_end[0] < placed.outline[0, :, 0].max()
     assert shapes.for_species("human", np.ones(3)) is None
 
 
