@@ -24,9 +24,10 @@ from sim import drive, framing, mjcf, poses, shapes
 # A neutral slate floor: every body colour stands out on it, the near-white most.
 FLOOR_RGB = ((0.17, 0.19, 0.22), (0.25, 0.27, 0.31))
 FLOOR_TILE = 1.0 / 6.0  # checker square, as a fraction of the skeleton size
-# Camera elevation and azimuth (from straight ahead of the heading), by species: a human
-# from near eye level, animals from above, where their outline shows.
-VIEW = {"human": (12.0, 25.0), "fish": (45.0, 0.0), "mouse": (45.0, 20.0)}
+# Camera elevation and azimuth (from straight ahead of the heading), by species: a human from
+# near eye level, coming towards the camera; animals from above, where their outline shows, a
+# mouse from its side (head-on, a mouse is a ball with ears).
+VIEW = {"human": (12.0, 25.0), "fish": (45.0, 0.0), "mouse": (45.0, 90.0)}
 VIEW_OTHER = (45.0, 0.0)
 
 
