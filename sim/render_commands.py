@@ -52,8 +52,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="render Rollout files into a video (.mp4 or .gif)",
         description=(
             "Render the ground truth and the forecasts of one or more Rollout files, each in its "
-            "own panel with a camera that follows it, with the per-second naturalness score "
-            "(against the shipped statistics of real motion) in the title bars and in a strip "
+            "own panel with a camera that follows it, with the per-second naturalness score (that "
+            "of `hmrsim score` with its default reference) in the title bars and in a strip "
             "under the panels (offscreen: MUJOCO_GL=egl unless set, OSMesa as fallback). All "
             "rollouts must share their skeleton; the ground truth is shown once, from the first "
             "rollout that has it; rollouts are aligned on their first forecast frame."
