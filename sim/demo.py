@@ -2,8 +2,9 @@
 
 For each species (a CMU walk for the human, the paper's fish and mouse test subjects): observe
 the first 50 frames of a real recording, forecast 50 s with HMR, Res-GRU and zero-velocity, write
-each Rollout file, score every rollout for plausibility, render one side-by-side video (ground
-truth and the forecasts) and plot the score timelines; then ``report.json`` and ``summary.md``.
+each Rollout file, score every rollout for plausibility, render one video (a panel each for the
+ground truth and the forecasts, with their scores) and plot the score timelines; then
+``report.json`` and ``summary.md``.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from forecast.rollout import write_atomic
 from sim import plausibility
 from sim.plots import plot_timeline
 from sim.report import PLAUSIBLE_SCORE
-from sim.video import render
+from sim.video import DEFAULT_SIZE, render
 
 SPECIES = {
     "human": ("cmu_walking.npz", "cmu"),
@@ -72,7 +73,7 @@ def run_species(
     asset, prefix = SPECIES[species]
     motion = load_path(shipped.data_path(asset))[0]
     result = {"recording": asset, "fps": motion.fps, "methods": {}}
-    rollouts = []
+    rollouts, reports = [], []
     for method in METHODS:
         fc = _forecaster(prefix, method, motion)
         observed = motion.free[: fc.observed]
@@ -95,8 +96,9 @@ def run_species(
             "score_plot": plot.name,
         }
         rollouts.append(rollout)
+        reports.append(report)
     video = render(rollouts, out / f"{species}.mp4", size=size, seconds=video_seconds,
-                   progress=progress)  # fmt: skip
+                   progress=progress, reports=reports)  # fmt: skip
     result["video"] = video.name
     return result
 
@@ -161,7 +163,7 @@ def run(
     species: tuple[str, ...] = tuple(SPECIES),
     seconds: float = 50.0,
     video_seconds: float | None = 20.0,
-    size: tuple[int, int] = (320, 240),
+    size: tuple[int, int] = DEFAULT_SIZE,
     progress: bool = True,
     threads: int | None = None,
 ) -> dict:
@@ -206,7 +208,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description=(
             "Run the whole pipeline on recordings and pretrained checkpoints shipped inside the "
             "package: forecast 50 s with HMR, Res-GRU and zero-velocity, score every rollout, "
-            "render one side-by-side video per species, and write report.json and summary.md."
+            "render one video per species (a panel per body, with its per-second naturalness), "
+            "and write report.json and summary.md."
         ),
     )
     p.add_argument("--out", default="demo_out", help="output folder (default demo_out)")
@@ -214,7 +217,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seconds", type=seconds_arg, default=50.0, help="forecast length (default 50)")
     p.add_argument("--video-seconds", type=seconds_or_zero_arg, default=20.0,
                    help="length of each video (default 20; 0: the whole forecast)")  # fmt: skip
-    p.add_argument("--size", default="320x240", help="video size (default 320x240)")
+    size = "x".join(map(str, DEFAULT_SIZE))
+    p.add_argument("--size", default=size, help=f"video size (default {size})")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     add_threads_option(p, "forecast")
     p.set_defaults(func=_handle)
