@@ -41,6 +41,7 @@ import mujoco
 import numpy as np
 from tqdm import tqdm
 
+from forecast import cli as limits
 from forecast.errors import UserError
 from forecast.rollout import Rollout
 from forecast.skeleton import Skeleton
@@ -285,10 +286,10 @@ def prepare(
     width, height = size
     items = _check_rollouts(rollouts)
     fps = float(fps) if fps is not None else _video_fps(float(items[0].fps))
-    if not (fps > 0 and math.isfinite(fps)):
-        raise UserError(f"fps {fps}: must be positive")
-    if seconds is not None and not seconds > 0:
-        raise UserError(f"seconds {seconds}: must be positive")
+    if not (0 < fps <= limits.MAX_FPS):
+        raise UserError(f"fps {fps}: must be above 0 and at most {limits.MAX_FPS:g}")
+    if seconds is not None and not (0 < seconds <= limits.MAX_SECONDS):
+        raise UserError(f"seconds {seconds}: must be above 0 and at most {limits.MAX_SECONDS:g}")
     bodies, missing = _bodies(items, reports)
     timeline = _timeline(bodies, fps, seconds)
     font, grid = layout(len(bodies), width, height)
