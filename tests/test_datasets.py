@@ -9,8 +9,9 @@ import warnings
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
-from forecast import datasets
+from forecast import datasets, metrics
 from forecast import skeleton as skeletons
 from forecast.datasets import cmu as cmu_mod
 from forecast.datasets import h36m as h36m_mod
@@ -103,8 +104,46 @@ def test_h36m_sequences_downsample_to_25fps(h36m_root):
     assert len(test) == 30
     m = next(m for m in test if m.name == "walking/1")
     assert m.fps == 25.0 and m.skeleton.name == "h36m" and m.meta["action"] == "walking"
-    np.testing.assert_array_equal(m.expmap, raw[(5, "walking", 1)][::2])
+    np.testing.assert_array_equal(m.expmap[:, 6:], raw[(5, "walking", 1)][::2, 6:])
+    np.testing.assert_allclose(
+        m.expmap[:, :6], h36m_mod.integrate_root(raw[(5, "walking", 1)])[::2, :6], atol=1e-9
+    )
     assert m.num_frames == (len(raw[(5, "walking", 1)]) + 1) // 2
+
+
+def _known_root_trajectory(frames: int) -> tuple[np.ndarray, np.ndarray]:
+    """World root positions (mm) and row-convention rotations of a subject walking about 40 m
+    around a circle (turning to face its way) while swaying, at 50 fps."""
+    t = np.arange(frames) / 50.0
+    heading = 0.3 * t + 0.2 * np.sin(1.3 * t)
+    sway = np.stack([0.1 * np.sin(5.0 * t), heading, 0.05 * np.cos(3.0 * t)], axis=1)
+    R = Rotation.from_euler("xyz", sway).as_matrix().transpose(0, 2, 1)
+    T = np.stack([4000 * np.sin(0.3 * t), 900 + 30 * np.sin(10 * t), 4000 * np.cos(0.3 * t)], 1)
+    return T, R
+
+
+def test_h36m_loader_integrates_the_root_deltas(tmp_path):
+    """A file whose first six columns are the per-frame deltas of a known world trajectory
+    (d_t = R_{t-1} (T_t - T_{t-1}), r_t = log(R_t R_{t-1}^T), from T = 0, R = I) loads as that
+    trajectory, every second frame."""
+    T, R = _known_root_trajectory(1000)
+    before_T = np.concatenate([np.zeros((1, 3)), T[:-1]])
+    before_R = np.concatenate([np.eye(3)[None], R[:-1]])
+    rng = np.random.default_rng(3)
+    data = rng.normal(scale=0.3, size=(len(T), 99))
+    data[:, :3] = np.einsum("tij,tj->ti", before_R, T - before_T)
+    data[:, 3:6] = Rotation.from_matrix(R @ before_R.transpose(0, 2, 1)).as_rotvec()
+    path = tmp_path / "S1" / "walking_1.txt"
+    path.parent.mkdir()
+    np.savetxt(path, data, fmt="%.10f", delimiter=",")
+    m = h36m_mod.load_file(path)
+    np.testing.assert_allclose(m.expmap[:, :3], T[::2], atol=1e-3)  # mm, from 10-digit text
+    got = Rotation.from_rotvec(m.expmap[:, 3:6]).as_matrix()
+    np.testing.assert_allclose(got, R[::2], atol=1e-6)
+    # Forward kinematics puts the hips on that path (the root's offset aside), 40 m of it.
+    hips = m.joint_positions[:, 0] - m.skeleton.offsets[0]
+    np.testing.assert_allclose(hips, T[::2], atol=1e-3)
+    assert np.linalg.norm(np.diff(hips, axis=0), axis=1).sum() > 20_000
 
 
 def test_h36m_train_split_skips_absent_files_quietly(h36m_root):
@@ -138,8 +177,15 @@ def test_h36m_srnn8_matches_martinez(h36m_root, h36m_srnn8):
             assert w.motion.meta["subaction"] == str(i % 2 + 1)
             # get_batch_srnn: data_sel = seq[idx : idx + 150]; 50 observed, 100 to predict.
             data_sel = seq[idx[i] : idx[i] + 150]
-            np.testing.assert_array_equal(w.observed_frames("raw"), data_sel[:50])
-            np.testing.assert_array_equal(w.future_frames("raw"), data_sel[50:])
+            # The joints as in the file; the root integrated (the protocol zeroes it).
+            np.testing.assert_array_equal(w.observed_frames("raw")[:, 6:], data_sel[:50, 6:])
+            np.testing.assert_array_equal(w.future_frames("raw")[:, 6:], data_sel[50:, 6:])
+            # Martinez's Euler error zeroes the root's six channels: the file's deltas and
+            # the integrated root give the same numbers.
+            np.testing.assert_allclose(
+                metrics.euler_angle_error(w.future_frames("raw")[None], data_sel[None, 50:]),
+                0.0, atol=1e-12,
+            )  # fmt: skip
 
 
 def test_h36m_w256_extends_srnn8_and_all_covers_every_start(h36m_root, h36m_srnn8):

@@ -1,9 +1,14 @@
 """Human3.6M in the exp-map text layout of Martinez et al. 2017 (and SRNN before them).
 
-Files: ``<root>/S<k>/<action>_<subaction>.txt``, one frame per line, 99 comma-separated numbers:
-the root position (mm), then 32 joints x 3 exp-map numbers, the root's rotation first (the
-layout of :mod:`forecast.kinematics`, on the built-in ``h36m`` skeleton). Recorded at 50 fps; as
-in every paper since SRNN, frames 0, 2, 4, ... are kept, giving 25 fps.
+Files: ``<root>/S<k>/<action>_<subaction>.txt``, one frame per line, 99 comma-separated numbers
+at 50 fps: the root's translation since the previous frame (mm, in the previous frame's root
+orientation), the root's rotation since the previous frame (exp-map), then the other 31 joints'
+local exp-maps. :func:`integrate_root` turns the first six into the world root pose as Martinez
+et al.'s ``revert_coordinate_space`` does (``T_t = T_{t-1} + R_{t-1}^T d_t``, ``R_t = exp(r_t)
+R_{t-1}``, from ``T = 0``, ``R = I``), at the file's 50 fps; then, as in every paper since SRNN,
+frames 0, 2, 4, ... are kept, giving 25 fps. The motions therefore carry the world root (the
+layout of :mod:`forecast.kinematics`, on the built-in ``h36m`` skeleton); the Euler-angle
+protocol zeroes those six channels, so its errors do not depend on it.
 
 ``<root>`` may be the folder holding ``S1 .. S11`` or one above it (``h3.6m/dataset``, as in
 Martinez's download). Standard split: train S1 S6 S7 S8 S9 S11, test S5, 15 actions x 2
@@ -31,6 +36,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from forecast import skeleton as skeletons
 from forecast.datasets.base import (
@@ -78,11 +84,30 @@ def srnn_draws(t1: int, t2: int, rounds: int, source: str = "") -> list[tuple[in
     return out
 
 
+def integrate_root(frames: np.ndarray) -> np.ndarray:
+    """Frames of the file layout with the root's per-frame deltas (columns 0-5) replaced by the
+    world root position and rotation they integrate to (``revert_coordinate_space``).
+
+    ``R`` is the row-vector rotation of the layout's forward kinematics (a local row vector ``v``
+    lands at ``v R``), so ``R_{t-1}^T d_t`` is the step ``d_t`` carried into the world."""
+    step = Rotation.from_rotvec(frames[:, 3:6]).as_matrix()
+    R = np.empty_like(step)
+    previous = np.eye(3)
+    for t in range(len(frames)):  # a running product: each frame needs the one before
+        R[t] = previous = step[t] @ previous
+    before = np.concatenate([np.eye(3)[None], R[:-1]])
+    out = np.array(frames, dtype=np.float64)
+    out[:, :3] = np.cumsum(np.einsum("tji,tj->ti", before, frames[:, :3]), axis=0)
+    out[:, 3:6] = Rotation.from_matrix(R).as_rotvec()
+    return out
+
+
 def load_file(path: str | Path, *, downsample: int = 2) -> Motion:
-    """One Martinez-layout file as a 25 fps motion (every ``downsample``-th frame kept)."""
+    """One Martinez-layout file as a 25 fps motion with its world root (integrated at the file's
+    50 fps, then every ``downsample``-th frame kept)."""
     path = Path(path)
     sk = skeletons.get("h36m")
-    data = read_numeric(path, 3 + 3 * sk.num_joints, delimiter=",")
+    data = integrate_root(read_numeric(path, 3 + 3 * sk.num_joints, delimiter=","))
     action, _, sub = path.stem.rpartition("_")
     return Motion(
         sk, 50.0 / downsample, expmap=data[::downsample], source=str(path),
