@@ -34,10 +34,11 @@ three coordinates of the joint's rotation ``R_j`` (relative to its parent's bone
 Sources: CMU ASF limits (subject 01's ``01.asf`` from VICON BodyBuilder, the same per-bone limits
 dm_control's ``humanoid_CMU.xml`` uses), widened wherever the reference motion (training split)
 goes beyond them: ``[p0.1 - m, p99.9 + m]`` with margin ``m = max(5 deg, 10 % of the span)``;
-DoFs the ASF locks, and every DoF of other skeletons, take that data interval alone. h36m has no
-recordings here: its limits are CMU's carried through the joint correspondence of
-:mod:`sim.reference` (a merged segment sums its parts' limits), widened by CMU motion re-targeted
-onto h36m.
+DoFs the ASF locks, and every DoF of other skeletons, take that data interval alone. h36m takes
+the data interval of real H3.6M rotations (the per-joint marginal samples of the training
+subjects, :func:`sim.reference.h36m_marginal_rotations`) on the ASF axes turned to the data's
+mean (:func:`marginal_ranges`); without that file, CMU's limits carried through the joint
+correspondence of :mod:`sim.reference`, widened by CMU motion re-targeted onto h36m.
 
 Geometry: human capsule radii from anthropometric girths (ANSUR II, Gordon et al. 2014, male
 means, rounded; see ``HUMAN_RADII_MM``) scaled by the figure's height; a fish body tapering along
@@ -377,6 +378,30 @@ def compute_ranges(
                 src = "the data"
             lower[k], upper[k], sources[k] = lo, hi, src
         out[name] = JointRange(name, j, kind, checked, lower, upper, P, Q, tuple(sources))
+    return out
+
+
+def marginal_ranges(skeleton: Skeleton, rotations: np.ndarray, label: str) -> dict[str, JointRange]:
+    """Ranges of a human built-in's moving joints from real per-joint samples ``rotations``
+    (``(N, J, 3, 3)``; only each joint's own column is used, so marginal samples will do).
+
+    The Euler axes stay the ASF ones of :func:`_human_frames`, turned so that the coordinates'
+    zero is the samples' mean rotation (``P' = P M_mean``): then real motion lies around zero,
+    far from the angle wrap at 180 deg, and each DoF takes the data interval. The cited CMU
+    limits are not used: they hold for CMU's rest pose, not for another skeleton's twists."""
+    out: dict[str, JointRange] = {}
+    for j, (P, Q, _cited_limits) in _human_frames(
+        skeleton, references.builtin_name(skeleton)
+    ).items():
+        name = skeleton.joint_names[j]
+        M = np.swapaxes(P, -1, -2) @ rotations[:, j] @ Q
+        P = P @ Rotation.from_matrix(M).mean().as_matrix()
+        zero = JointRange(name, j, "euler_xyz", (True,) * 3, np.zeros(3), np.zeros(3), P, Q,
+                          ("",) * 3)  # fmt: skip
+        coords = RangeSet({name: zero}).best_coordinates(rotations[:, j : j + 1])[:, 0]
+        bounds = np.array([_data_interval(coords[:, k]) for k in range(3)])
+        out[name] = JointRange(name, j, "euler_xyz", (True,) * 3, bounds[:, 0], bounds[:, 1], P,
+                               Q, (f"{label}: the data interval",) * 3)  # fmt: skip
     return out
 
 
@@ -991,7 +1016,14 @@ def build_builtin(name: str, data_dir: str | Path) -> str:
     sk = skeletons.get(name)
     ref = references.builtin_reference(name, data_dir, "train")
     motions = [references._on_skeleton(m, sk) for m in ref.motions]
-    return build(sk, motions, reference_label=reference_label(ref))
+    label = reference_label(ref)
+    ranges = None
+    marginals = references.h36m_marginal_rotations(data_dir) if name == "h36m" else None
+    if marginals is not None:
+        source = f"H3.6M training subjects' marginals ({len(marginals)} samples a joint)"
+        ranges = marginal_ranges(sk, marginals, source)
+        label += f"; ranges: {source}"
+    return build(sk, motions, reference_label=label, ranges=ranges)
 
 
 def build_models(

@@ -374,6 +374,35 @@ def cmu_as_h36m(motion: Motion) -> Motion:
                   name=f"{motion.name}_as_h36m")  # fmt: skip
 
 
+# Per-joint marginal samples of real H3.6M local rotations (training subjects), shipped with the
+# real-data folder: statistics, not motion (each joint's samples come from independent frames).
+H36M_MARGINALS = Path("h36m_marginals") / "h36m_train_marginals.npz"
+
+
+def h36m_marginal_rotations(data_dir: str | Path) -> np.ndarray | None:
+    """``(N, J, 3, 3)`` relative bone-frame rotations (:class:`sim.poses.Pose` convention) of
+    the H3.6M marginal samples in ``data_dir``, or None where the file is absent. Row ``n`` is
+    no pose: only each joint's column is a sample of real H3.6M, so use it joint by joint."""
+    from sim import poses
+
+    path = Path(data_dir) / H36M_MARGINALS
+    if not path.is_file():
+        return None
+    sk = skeletons.get("h36m")
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            samples = np.asarray(f["expmap"], dtype=np.float64)
+    except (OSError, ValueError, KeyError) as exc:
+        raise DataError(f"{path}: not a readable marginals file ({exc})") from None
+    if samples.ndim != 3 or samples.shape[1:] != (sk.num_joints, 3):
+        raise DataError(
+            f"{path}: expmap of shape {samples.shape}, expected (N, {sk.num_joints}, 3)"
+        )
+    frames = np.zeros((len(samples), 3 + 3 * sk.num_joints))
+    frames[:, 3:] = samples.reshape(len(samples), -1)
+    return poses.from_expmap(frames, sk).rotations
+
+
 def neutral_expmap(skeleton: Skeleton) -> np.ndarray:
     """One exp-map frame of the anatomical neutral pose (T-pose) of a human built-in.
 

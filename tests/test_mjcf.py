@@ -107,7 +107,7 @@ def test_every_moving_joint_has_ranges_with_sources(name: str) -> None:
         assert all(r.kind == "rotvec" and r.checked == (False, True, True) for r in ranges.values())
     else:
         assert all(r.kind == "euler_xyz" for r in ranges.values())
-        assert "CMU ASF" in text
+        assert ("H3.6M training subjects' marginals" if name == "h36m" else "CMU ASF") in text
 
 
 def test_cmu_ranges_keep_the_asf_limits_where_the_data_stays_inside() -> None:
@@ -133,18 +133,25 @@ def test_asf_coordinates_of_the_benchmark_knee_are_a_hinge(data_dir: Path) -> No
     assert np.ptp(c[:, knee, 0]) > 20
 
 
-def test_h36m_coordinates_match_cmu_through_the_retarget(data_dir: Path) -> None:
-    cmu = references.builtin_reference("cmu", data_dir, "test").motions[0].slice(0, 60)
-    h36m = references.cmu_as_h36m(cmu)
-    rc = mjcf.RangeSet(mjcf.joint_ranges(cmu.skeleton))
-    rh = mjcf.RangeSet(mjcf.joint_ranges(h36m.skeleton))
-    cc = rc.best_coordinates(poses.from_motion(cmu).rotations[:, rc.joints])
-    ch = rh.best_coordinates(poses.from_motion(h36m).rotations[:, rh.joints])
-    for hname, cname in [("LeftForeArm", "lradius"), ("RightUpLeg", "rfemur"),
-                         ("LeftArm", "lhumerus")]:  # fmt: skip
-        # Each model file holds its range frames to 1e-8 (mjcf.NUM_DIGITS).
-        np.testing.assert_allclose(ch[:, rh.names.index(hname)], cc[:, rc.names.index(cname)],
-                                   atol=2e-8)  # fmt: skip
+def test_h36m_ranges_hold_real_h36m_rotations(data_dir: Path) -> None:
+    """Each joint's false-alarm rate (share of real H3.6M samples outside its range) on the
+    shared marginals is at most 0.5 %; ranges set on one half hold the other half too."""
+    R = references.h36m_marginal_rotations(data_dir)
+    assert R is not None and R.shape[1:] == (32, 3, 3)
+    sk = skeletons.get("h36m")
+    rs = mjcf.RangeSet(mjcf.joint_ranges(sk))
+    assert len(rs) == 20
+    false_alarm = np.mean(rs.excess(R[:, rs.joints]).max(axis=-1) > 0, axis=0)
+    assert false_alarm.max() <= 0.005, dict(zip(rs.names, false_alarm, strict=True))
+    half = np.random.default_rng(0).permutation(len(R))
+    fit, held = R[half[: len(R) // 2]], R[half[len(R) // 2 :]]
+    split = mjcf.RangeSet(mjcf.marginal_ranges(sk, fit, "half"))
+    assert np.mean(split.excess(held[:, split.joints]).max(axis=-1) > 0, axis=0).max() <= 0.01
+    # The ranges still bind: most uniformly random rotations of a typical joint are outside
+    # (all of them for a knee, a hinge in the data).
+    U = Rotation.random(2000 * len(rs), random_state=1).as_matrix().reshape(2000, len(rs), 3, 3)
+    outside = np.mean(rs.excess(U).max(axis=-1) > 0, axis=0)
+    assert np.median(outside) > 0.75 and outside[rs.names.index("LeftLeg")] > 0.99
 
 
 def test_euler_branches_are_the_same_rotation() -> None:
