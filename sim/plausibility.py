@@ -114,6 +114,7 @@ class Context:
     feet: np.ndarray
     bodies: np.ndarray
     xml_hash: str
+    ranges_source: str  # where the joint ranges come from (the report says so)
 
     @property
     def ground(self) -> bool:
@@ -127,12 +128,27 @@ class Context:
 _CONTEXTS: dict[str, Context] = {}
 
 
-def context(skeleton: Skeleton) -> Context:
-    key = mjcf._fingerprint(skeleton)
+def _own_reference(
+    skeleton: Skeleton, reference: references.Reference | None
+) -> references.Reference | None:
+    """The reference a model is built from: only for a skeleton that is no built-in (nor a
+    variant of one), whose ranges can come from nothing else."""
+    if reference is None or references.builtin_name(skeleton) is not None:
+        return None
+    return reference
+
+
+def context(skeleton: Skeleton, reference: references.Reference | None = None) -> Context:
+    """The scoring context of ``skeleton``'s model. A skeleton that is not a built-in gets a
+    model built from ``reference`` (per-DoF ranges from its data interval, see
+    :mod:`sim.mjcf`); without one it has no ranges."""
+    own = _own_reference(skeleton, reference)
+    key = mjcf._fingerprint(skeleton) + (f"|{_reference_material(own)}" if own else "")
     if key in _CONTEXTS:
         return _CONTEXTS[key]
-    xml = mjcf.model_xml(skeleton)
-    model = copy.deepcopy(mjcf.load_model(skeleton))
+    motions = [references._on_skeleton(m, skeleton) for m in own.motions] if own else None
+    xml = mjcf.model_xml(skeleton, motions)
+    model = copy.deepcopy(mjcf.load_model(skeleton, motions))
     floor_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
     if floor_id >= 0:
         # Ground contact is measured geometrically (it needs distances above the floor too).
@@ -144,11 +160,19 @@ def context(skeleton: Skeleton) -> Context:
     mpu = mjcf.custom_numeric(model, "meters_per_unit")
     feet_text = mjcf.custom_text(model, "feet") or ""
     feet = np.array([skeleton.joint_index(n) for n in feet_text.split()], dtype=int)
+    ranges = mjcf.RangeSet(mjcf.ranges_from_model(model, skeleton))
+    base = references.builtin_name(skeleton)
+    if not len(ranges):
+        ranges_source = "none (no reference motion of this skeleton)"
+    elif own is not None:
+        ranges_source = f"the data interval of the reference ({own.source})"
+    else:
+        ranges_source = f"the {base} model's (docs/plausibility.md, section 1)"
     ctx = Context(
         skeleton=skeleton,
         model=model,
         data=mujoco.MjData(model),
-        ranges=mjcf.RangeSet(mjcf.ranges_from_model(model, skeleton)),
+        ranges=ranges,
         capsules=species.capsules,
         up=np.asarray(up if up is not None else species.up, dtype=float),
         floor=float(floor[0]) if floor is not None else species.floor,
@@ -158,6 +182,7 @@ def context(skeleton: Skeleton) -> Context:
         feet=feet,
         bodies=drive.layout(model, skeleton).bodies,
         xml_hash=hashlib.sha1(xml.encode()).hexdigest()[:16],
+        ranges_source=ranges_source,
     )
     _CONTEXTS[key] = ctx
     return ctx
@@ -379,17 +404,21 @@ def _cache_dir() -> Path:
     return Path(base) / "hmrsim"
 
 
+def _reference_material(ref: references.Reference) -> str:
+    """What identifies a reference's data: its files' fingerprint, else (motions made in
+    memory) a digest of their content."""
+    if ref.fingerprint is not None:
+        return ref.fingerprint
+    digest = hashlib.sha1()
+    for m in ref.motions:
+        digest.update(np.ascontiguousarray(m.expmap if m.expmap is not None else m.positions))
+    return digest.hexdigest()
+
+
 def _reference_key(ctx: Context, ref: references.Reference, fps: float) -> str:
     """Definitions version, model, skeleton, frame rate and the reference's files."""
-    if ref.fingerprint is not None:
-        material = ref.fingerprint
-    else:  # motions made in memory: their content
-        digest = hashlib.sha1()
-        for m in ref.motions:
-            digest.update(np.ascontiguousarray(m.expmap if m.expmap is not None else m.positions))
-        material = digest.hexdigest()
     text = json.dumps([DEFINITIONS_VERSION, ctx.xml_hash, mjcf._fingerprint(ctx.skeleton),
-                       round(fps, 6), ref.source, material])  # fmt: skip
+                       round(fps, 6), ref.source, _reference_material(ref)])  # fmt: skip
     return hashlib.sha1(text.encode()).hexdigest()[:20]
 
 
@@ -401,7 +430,7 @@ def reference_stats(
 ) -> ReferenceStats:
     """Statistics of real motion ``ref`` on ``skeleton`` at ``fps`` (cached in memory and on
     disk; recomputed when the definitions, the model or the files change)."""
-    ctx = context(skeleton)
+    ctx = context(skeleton, ref)
     key = _reference_key(ctx, ref, fps)
     if key in _STATS:
         return _STATS[key]
@@ -800,6 +829,7 @@ def score(
     """Score a rollout. ``reference``: real motion (or its precomputed statistics); by default
     the training split of the skeleton's dataset in ``data_dir`` / ``$HMRSIM_DATA``."""
     sk = rollout.skeleton
+    ref = None
     if isinstance(reference, ReferenceStats):
         stats = reference
     elif reference is None and data_dir is None and references.default_data_dir() is None:
@@ -819,11 +849,13 @@ def score(
     traj = drive.drive_rollout(rollout)
     if not spectra:
         stats = _without_spectra(stats)
-    ctx = context(sk)
+    ctx = context(sk, ref)
     s = frame_series(traj, ctx)
     ev = evaluate(s, traj.observed, stats, ctx)
     total, terms = score_terms(ev.values, stats)
     notes = list(ev.notes)
+    if not ctx.ground and ctx.species != "fish":
+        notes.append("ground metrics: not assessed (no feet with a known unit, so no floor)")
     if traj.welded_deviation > 1e-6:
         notes.append(
             f"the input rotates joints the skeleton fixes (up to "
@@ -847,6 +879,7 @@ def score(
         },
         "score": total,
         "terms": terms,
+        "assessed": {term: _assessed_on(term, ctx, stats) for term in terms},
         "metrics": ev.values,
         "notes": notes,
     }
@@ -856,6 +889,15 @@ def score(
     if versus is not None:
         data["versus_ground_truth"] = versus
     return Report(data)
+
+
+def _assessed_on(term: str, ctx: Context, stats: ReferenceStats) -> str:
+    """What a term was judged against: its ranges or floor, and the real motion setting ok."""
+    if term == "joint_limits":
+        return f"ranges: {ctx.ranges_source}"
+    if term in ("ground_penetration", "floating", "foot_skating"):
+        return "the floor under the observed frames; ok from the reference"
+    return f"ok from the reference ({stats.source})"
 
 
 def versus_ground_truth(rollout: Rollout) -> dict | None:

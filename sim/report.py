@@ -42,6 +42,8 @@ class Report:
                 f"  {term:<19} {t['input']:<17} {_fmt(t['value']):>10}  ok <= {_fmt(t['ok']):>9}"
                 f"  factor {t['factor']:.3f}"
             )
+        if "joint_limits" in d.get("assessed", {}):
+            lines.append(f"  joint_limits {d['assessed']['joint_limits']}")
         for note in d["notes"]:
             lines.append(f"  note: {note}")
         if d.get("timeline", {}).get("score"):

@@ -282,3 +282,47 @@ def test_model_context_reads_the_floor_and_feet() -> None:
     assert ctx.ground and len(ctx.feet) == 2
     assert mjcf.custom_text(ctx.model, "species") == "human"
     assert not pl.context(skeletons.get("fish")).ground
+
+
+def _tail_positions(T: int, amplitude: float, rng: np.random.Generator) -> np.ndarray:
+    """A 7-point tail swimming with a travelling wave of ``amplitude`` rad per bone."""
+    J = 7
+    t = np.arange(T) / 50.0
+    bend = amplitude * np.sin(2 * np.pi * 1.5 * t[:, None] - np.arange(J - 1)[None])
+    heading = np.cumsum(bend, axis=1)
+    steps = 10.0 * np.stack(
+        [np.cos(heading), np.sin(heading), 0.01 * rng.normal(size=heading.shape)], -1
+    )
+    return np.concatenate([np.zeros((T, 1, 3)), np.cumsum(steps, axis=1)], axis=1)
+
+
+def test_cli_custom_skeleton_with_a_reference_reports_joint_limits(tmp_path: Path,
+                                                                   capsys) -> None:  # fmt: skip
+    """A skeleton that is no built-in, scored with --reference: its model takes per-DoF ranges
+    from the reference's data, the report says so, and a constant-velocity extrapolation that
+    bends the chain far past anything in the reference is caught by them."""
+    rng = np.random.default_rng(4)
+    pos = _tail_positions(600, 0.3, rng)
+    parents = np.arange(-1, 6)
+    ref = tmp_path / "tail_ref.npz"
+    np.savez(ref, positions=pos, parents=parents, fps=50.0)
+    from forecast import datasets
+
+    motion = datasets.load_path(ref)[0]
+    sk = motion.skeleton
+    free = poses.to_lie(poses.from_motion(motion))  # (T, J, 6)
+    flat = free.reshape(len(free), -1)[:, np.flatnonzero(sk.dof_mask.reshape(-1))]
+    real = Rollout(sk, 50.0, flat[400:450], flat[450:550], "real").save(tmp_path / "real.npz")
+    velocity = flat[449] - flat[448]
+    bent = flat[449] + velocity * np.arange(1, 101)[:, None] * 3.0
+    cv = Rollout(sk, 50.0, flat[400:450], bent, "cv").save(tmp_path / "cv.npz")
+    out = tmp_path / "report.json"
+    assert main(["score", str(real), "--reference", str(ref), "--json", str(out)]) == 0
+    printed = capsys.readouterr().out
+    d = json.loads(out.read_text())
+    assert "joint_limits" in d["terms"] and "data interval of the reference" in printed
+    assert "data interval" in d["assessed"]["joint_limits"]
+    assert d["terms"]["joint_limits"]["factor"] > 0.9
+    assert main(["score", str(cv), "--reference", str(ref), "--json", str(out)]) == 0
+    bad = json.loads(out.read_text())
+    assert bad["terms"]["joint_limits"]["factor"] < 0.5 and bad["score"] < d["score"]
