@@ -1,9 +1,12 @@
 """Validity and speed of the plausibility score (``sim.plausibility``).
 
-1. Real motion scores high: held-out recordings (CMU test split, fish S6, mouse S2), cut into
-   windows of the calibration's shape (1 s observed + 2 s predicted, every second), scored
-   against the training split as if the real future were a forecast. There are no H3.6M
-   recordings here, so h36m has no real-motion figure.
+1. Real motion scores as real (:mod:`bench.sources`): every real source in the data folder, in
+   two sections, calibration data (what the references are made of) and unseen data (everything
+   else), cut into windows of the calibration's shape (1 s observed + 2 s predicted, every
+   second) and scored as if the real future were a forecast; per source the median, the 10th
+   percentile and the AUC against frozen, constant-velocity, linear-position and jittered
+   forecasts of the same observations. There are no H3.6M recordings here: h36m reports its
+   joint ranges' false-alarm rate on the H3.6M marginals instead.
 2. Controlled corruptions lower the score monotonically in their magnitude and move the metric
    that names them the most (largest increase of its score penalty over the clean windows):
 
@@ -35,7 +38,9 @@ from pathlib import Path
 
 import numpy as np
 
+from bench import sources as real_sources
 from bench.arguments import positive_int
+from forecast import skeleton as skeletons
 from forecast.errors import UserError
 from forecast.lie import minimal_rotation
 from forecast.motion import Motion
@@ -57,7 +62,6 @@ CORRUPTIONS = {
     "fish_fold": ("fish", (360.0, 420.0, 480.0, 540.0), "total extra bend, degrees",
                   "self_penetration"),
 }  # fmt: skip
-REAL_SKELETONS = ("cmu", "fish", "mouse", "h36m")
 _RNG_SEED = 20230601
 
 
@@ -105,12 +109,6 @@ def _free_from_pose(pose: poses.Pose) -> np.ndarray:
     lie = poses.to_lie(pose)
     sk = pose.skeleton
     return lie.reshape(len(lie), -1)[:, np.flatnonzero(sk.dof_mask.reshape(-1))]
-
-
-def _spread(items: list, n: int | None) -> list:
-    if n is None or len(items) <= n:
-        return items
-    return [items[i] for i in np.linspace(0, len(items) - 1, n).round().astype(int)]
 
 
 # ---------------------------------------------------------------------- corruptions
@@ -240,23 +238,19 @@ def _reference(name: str, data_dir: Path, fps: float):
     return sk, pl.reference_stats(sk, ref, fps)
 
 
-def real_motion(name: str, data_dir: Path, max_windows: int | None = None) -> dict:
-    """Median score of held-out real windows of built-in skeleton ``name``."""
-    if name == "h36m" and not references.has_recordings("h36m", data_dir):
-        note = "no H3.6M recordings (not redistributable): nothing real to score"
-        return {"median_score": None, "windows": 0, "note": note}
-    test = list(references.builtin_reference(name, data_dir, "test").motions)
-    fps = test[0].fps
-    sk, stats = _reference(name, data_dir, fps)
-    wins = _spread(windows_of([references._on_skeleton(m, sk) for m in test], fps), max_windows)
-    scores = [pl.score(w.rollout(), stats, timeline=False).score for w in wins]
+def h36m_ranges(data_dir: Path) -> dict:
+    """The h36m joint ranges' false-alarm rate per joint on the real H3.6M marginals (the share
+    of samples outside), or a note where the file is absent."""
+    R = references.h36m_marginal_rotations(data_dir)
+    if R is None:
+        return {"note": f"no {references.H36M_MARGINALS} in the data folder"}
+    ranges = mjcf.RangeSet(mjcf.joint_ranges(skeletons.get("h36m")))
+    rate = np.mean(ranges.excess(R[:, ranges.joints]).max(axis=-1) > 0, axis=0)
     return {
-        "median_score": float(np.median(scores)),
-        "windows": len(scores),
-        "p10_score": float(np.percentile(scores, 10)),
-        "min_score": float(np.min(scores)),
-        "test_files": sorted({w.motion.name for w in wins}),
-        "reference": stats.source,
+        "samples": len(R),
+        "false_alarm": dict(zip(ranges.names, map(float, rate), strict=True)),
+        "max_false_alarm": float(rate.max()),
+        "worst_joint": ranges.names[int(np.argmax(rate))],
     }
 
 
@@ -265,7 +259,9 @@ def corruption(name: str, data_dir: Path, max_windows: int | None = 12) -> dict:
     test = list(references.builtin_reference(skeleton_name, data_dir, "test").motions)
     fps = test[0].fps
     sk, stats = _reference(skeleton_name, data_dir, fps)
-    wins = _spread(windows_of([references._on_skeleton(m, sk) for m in test], fps), max_windows)
+    wins = real_sources.spread(
+        windows_of([references._on_skeleton(m, sk) for m in test], fps), max_windows
+    )
     rng = np.random.default_rng(_RNG_SEED)
     clean = [pl.score(w.rollout(), stats, timeline=False) for w in wins]
     # The baseline is the same corruption at magnitude 0 (for bone_stretch: the clean windows
@@ -365,7 +361,7 @@ def _restore_cores(before) -> None:
 
 def run(data_dir: str | Path | None = None, *, max_windows: int | None = None,
         corruption_windows: int | None = 12, corruptions: Sequence[str] | None = None,
-        skeletons: Sequence[str] = REAL_SKELETONS, timing: bool = True) -> dict:  # fmt: skip
+        source_names: tuple[str, ...] | None = None, timing: bool = True) -> dict:  # fmt: skip
     """The whole benchmark as a dict (see the module docstring)."""
     data_dir = Path(data_dir) if data_dir else references.default_data_dir()
     if data_dir is None or not Path(data_dir).is_dir():
@@ -374,8 +370,10 @@ def run(data_dir: str | Path | None = None, *, max_windows: int | None = None,
         "definitions_version": pl.DEFINITIONS_VERSION,
         "protocol": f"windows of {pl.WINDOW_OBSERVED_S:g} s observed + "
         f"{pl.WINDOW_PREDICTED_S:g} s predicted every {pl.WINDOW_STRIDE_S:g} s; reference: "
-        "the training split of the same skeleton",
-        "real": {name: real_motion(name, data_dir, max_windows) for name in skeletons},
+        "each source's calibration data",
+        "split": real_sources.__doc__.split("The data are split as follows. ")[1].strip(),
+        "sources": real_sources.run_sources(data_dir, max_windows, source_names),
+        "h36m_ranges": h36m_ranges(data_dir),
         "corruptions": {
             name: corruption(name, data_dir, corruption_windows)
             for name in (corruptions or CORRUPTIONS)
@@ -387,14 +385,13 @@ def run(data_dir: str | Path | None = None, *, max_windows: int | None = None,
 
 
 def format_table(result: dict) -> str:
-    lines = [f"plausibility score validity ({result['definitions_version']}; {result['protocol']})",
-             "", f"{'real motion':<20} {'windows':>7} {'median':>8} {'p10':>7}"]  # fmt: skip
-    for name, r in result["real"].items():
-        if r["median_score"] is None:
-            lines.append(f"{name:<20} {0:>7} {'-':>8} {'-':>7}  {r.get('note', '')}")
-        else:
-            lines.append(f"{name:<20} {r['windows']:>7} {r['median_score']:>8.1f} "
-                         f"{r['p10_score']:>7.1f}")  # fmt: skip
+    lines = [f"plausibility score validity ({result['definitions_version']}; {result['protocol']})"]
+    lines += real_sources.format_sources(result["sources"])
+    h = result["h36m_ranges"]
+    lines += ["", "h36m (no recordings): " + (
+        h["note"] if "note" in h else f"joint ranges' false-alarm rate on {h['samples']} real "
+        f"H3.6M marginal samples per joint: at most {100 * h['max_false_alarm']:.2f} % "
+        f"({h['worst_joint']})")]  # fmt: skip
     lines += ["", f"{'corruption':<18} {'clean':>6}  scores at magnitudes (unit)  -> metric"]
     for name, c in result["corruptions"].items():
         pairs = ", ".join(f"{m:g}: {s:.1f}" for m, s in zip(c["magnitudes"], c["scores"],
@@ -427,14 +424,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--data-dir",
         type=Path,
         default=references.default_data_dir(),
-        help="folder with cmu_mocap_expmap/ and animals/ (default $HMRSIM_DATA)",
+        help="folder with cmu_mocap_expmap/, cmu_bvh/, cmu_asfamc/, animals/ and "
+        "h36m_marginals/ (default $HMRSIM_DATA)",
     )
     parser.add_argument("--json", type=Path, help="also write the results here (atomically)")
     parser.add_argument(
         "--windows",
         type=positive_int,
         default=None,
-        help="at most this many real windows per skeleton (default all)",
+        help="at most this many real windows per source, evenly spread (default all)",
     )
     parser.add_argument(
         "--corruption-windows",

@@ -173,15 +173,11 @@
                     <joint name="lwrist"/>
                     <inertial pos="0 0 0" mass="0.001" diaginertia="0.3359 0.3359 0.3359"/>
                     <body name="lhand" pos="0 0 0">
-                      <!-- x -90 .. 90 (euler_xyz): CMU ASF (lhand) -->
-                      <!-- y -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
-                      <!-- z -63.42 .. 90.19 (euler_xyz): CMU ASF (lhand), lower and upper end widened to the data -->
+                      <!-- no range: no reference motion for this skeleton -->
                       <joint name="lhand"/>
                       <geom name="lhand__lfingers" class="hand" type="sphere" pos="23.14095 0 0"/>
                       <body name="lfingers" pos="46.2819 0 0">
-                        <!-- x -5 .. 90 (euler_xyz): CMU ASF (lfingers), lower end widened to the data -->
-                        <!-- y -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
-                        <!-- z -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
+                        <!-- no range: no reference motion for this skeleton -->
                         <joint name="lfingers"/>
                         <geom name="lfingers__lfingers_end" class="finger" fromto="10.05249 0 0 27.26171 0 0"/>
                         <body name="lfingers_end" pos="37.3142 0 0">
@@ -189,9 +185,7 @@
                       </body>
                     </body>
                     <body name="lthumb" pos="0 0 0">
-                      <!-- x -45 .. 62.92 (euler_xyz): CMU ASF (lthumb), upper end widened to the data -->
-                      <!-- y -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
-                      <!-- z -126.9 .. 109.1 (euler_xyz): CMU ASF (lthumb), lower and upper end widened to the data -->
+                      <!-- no range: no reference motion for this skeleton -->
                       <joint name="lthumb"/>
                       <geom name="lthumb__lthumb_end" class="thumb" fromto="10.05249 0 0 43.52358 0 0"/>
                       <body name="lthumb_end" pos="53.57607 0 0">
@@ -222,15 +216,11 @@
                     <joint name="rwrist"/>
                     <inertial pos="0 0 0" mass="0.001" diaginertia="0.3359 0.3359 0.3359"/>
                     <body name="rhand" pos="0 0 0">
-                      <!-- x -90 .. 90 (euler_xyz): CMU ASF (rhand) -->
-                      <!-- y -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
-                      <!-- z -70.08 .. 60.44 (euler_xyz): CMU ASF (rhand), lower and upper end widened to the data -->
+                      <!-- no range: no reference motion for this skeleton -->
                       <joint name="rhand"/>
                       <geom name="rhand__rfingers" class="hand" fromto="25.13123 0 0 25.99747 0 0"/>
                       <body name="rfingers" pos="51.1287 0 0">
-                        <!-- x -5 .. 90 (euler_xyz): CMU ASF (rfingers), lower end widened to the data -->
-                        <!-- y -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
-                        <!-- z -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
+                        <!-- no range: no reference motion for this skeleton -->
                         <joint name="rfingers"/>
                         <geom name="rfingers__rfingers_end" class="finger" fromto="10.05249 0 0 31.16841 0 0"/>
                         <body name="rfingers_end" pos="41.2209 0 0">
@@ -238,9 +228,7 @@
                       </body>
                     </body>
                     <body name="rthumb" pos="0 0 0">
-                      <!-- x -45.55 .. 51.71 (euler_xyz): CMU ASF (rthumb), lower and upper end widened to the data -->
-                      <!-- y -5 .. 5 (euler_xyz): no DoF in the CMU ASF; the data -->
-                      <!-- z -98.41 .. 45 (euler_xyz): CMU ASF (rthumb), lower end widened to the data -->
+                      <!-- no range: no reference motion for this skeleton -->
                       <joint name="rthumb"/>
                       <geom name="rthumb__rthumb_end" class="thumb" fromto="10.05249 0 0 49.13263 0 0"/>
                       <body name="rthumb_end" pos="59.18512 0 0">
@@ -326,15 +314,6 @@
     <text name="rangekind_lwrist" data="euler_xyz xyz"/>
     <numeric name="range_lwrist" data="-5 5 -180 125.923 -5 5"/>
     <numeric name="rangeframe_lwrist" data="0 -1 0 -0.00337535 0 0.9999943 -0.9999943 0 -0.00337535 0 -1 0 -0.00337535 0 0.9999943 -0.9999943 0 -0.00337535"/>
-    <text name="rangekind_lhand" data="euler_xyz xyz"/>
-    <numeric name="range_lhand" data="-90 90 -5.00008 5.00008 -63.4198 90.1907"/>
-    <numeric name="rangeframe_lhand" data="0 -1 0 -0.00337535 0 0.9999943 -0.9999943 0 -0.00337535 0 -1 0 -0.00337535 0 0.9999943 -0.9999943 0 -0.00337535"/>
-    <text name="rangekind_lfingers" data="euler_xyz xyz"/>
-    <numeric name="range_lfingers" data="-5 90 -5 5 -5 5"/>
-    <numeric name="rangeframe_lfingers" data="0 -1 0 -0.00337535 0 0.9999943 -0.9999943 0 -0.00337535 0 -1 0 -0.00337535 0 0.9999943 -0.9999943 0 -0.00337535"/>
-    <text name="rangekind_lthumb" data="euler_xyz xyz"/>
-    <numeric name="range_lthumb" data="-45 62.9206 -5.00007 5.00008 -126.894 109.142"/>
-    <numeric name="rangeframe_lthumb" data="0.70710678 -0.70710678 0 -0.00238674 -0.00238674 0.9999943 -0.70710275 -0.70710275 -0.00337535 0 -1 0 -0.00337535 0 0.9999943 -0.9999943 0 -0.00337535"/>
     <text name="rangekind_rhumerus" data="euler_xyz xyz"/>
     <numeric name="range_rhumerus" data="-103.166 107.874 -90 92.3808 -131.706 90"/>
     <numeric name="rangeframe_rhumerus" data="0.2284657 -0.97317395 -0.02712718 -0.91380757 -0.22397294 0.33880944 -0.33579628 -0.05261731 -0.94046386 0 -1 0 -0.93974048 0 0.34188862 -0.34188862 0 -0.93974048"/>
@@ -344,14 +323,5 @@
     <text name="rangekind_rwrist" data="euler_xyz xyz"/>
     <numeric name="range_rwrist" data="-5 5 -180 75.9823 -5 5"/>
     <numeric name="rangeframe_rwrist" data="0 -1 0 0.17378601 0 -0.98478344 0.98478344 0 0.17378601 0 -1 0 0.17378601 0 -0.98478344 0.98478344 0 0.17378601"/>
-    <text name="rangekind_rhand" data="euler_xyz xyz"/>
-    <numeric name="range_rhand" data="-90 90 -5.00007 5.00008 -70.0779 60.4378"/>
-    <numeric name="rangeframe_rhand" data="0 -1 0 0.17378601 0 -0.98478344 0.98478344 0 0.17378601 0 -1 0 0.17378601 0 -0.98478344 0.98478344 0 0.17378601"/>
-    <text name="rangekind_rfingers" data="euler_xyz xyz"/>
-    <numeric name="range_rfingers" data="-5 90 -5 5 -5 5"/>
-    <numeric name="rangeframe_rfingers" data="0 -1 0 0.17378601 0 -0.98478344 0.98478344 0 0.17378601 0 -1 0 0.17378601 0 -0.98478344 0.98478344 0 0.17378601"/>
-    <text name="rangekind_rthumb" data="euler_xyz xyz"/>
-    <numeric name="range_rthumb" data="-45.5492 51.712 -5.00007 5.00006 -98.4143 45"/>
-    <numeric name="rangeframe_rthumb" data="-0.70710678 -0.70710678 0 0.12288527 -0.12288527 -0.98478344 0.69634705 -0.69634705 0.17378601 0 -1 0 0.17378601 0 -0.98478344 0.98478344 0 0.17378601"/>
   </custom>
 </mujoco>

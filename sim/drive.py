@@ -33,12 +33,14 @@ class PositionFit:
     ``bone_drift``: mean over bones of ``|l_t - l| / l`` (raw bone length against the
     skeleton's); ``bone_drift_max``: the largest bone's. ``joint_residual``: mean over joints of
     the distance between the raw and the fitted position, skeleton units;
-    ``joint_residual_max``: the largest."""
+    ``joint_residual_max``: the largest. ``bone_lengths``: ``(T, B)`` the raw length of each
+    bone of non-zero rest length."""
 
     bone_drift: np.ndarray
     bone_drift_max: np.ndarray
     joint_residual: np.ndarray
     joint_residual_max: np.ndarray
+    bone_lengths: np.ndarray
 
 
 @dataclass(frozen=True, eq=False)
@@ -186,7 +188,7 @@ def fit_positions(positions: np.ndarray, skeleton: Skeleton) -> tuple[Pose, Posi
     length = np.linalg.norm(raw[:, bones] - raw[:, parents], axis=-1)
     drift = np.abs(length - skeleton.lengths[bones]) / skeleton.lengths[bones]
     residual = np.linalg.norm(raw - fitted, axis=-1)
-    fit = PositionFit(drift.mean(1), drift.max(1), residual.mean(1), residual.max(1))
+    fit = PositionFit(drift.mean(1), drift.max(1), residual.mean(1), residual.max(1), length)
     return pose, fit
 
 

@@ -168,6 +168,11 @@ RANGE_MARGIN_DEG = 5.0
 RANGE_MARGIN_FRACTION = 0.10
 RANGE_PERCENTILES = (0.1, 99.9)
 _TINY_BONE = 0.01  # bones shorter than this fraction of the skeleton size get no capsule
+# Digits: a joint whose bones are all shorter than this fraction of the skeleton size (fingers,
+# thumbs, the hand's short bones) gets no range. Its angle is marker noise over a short lever
+# (1 cm over a 4 cm bone is 14 deg): real CMU and BVH thumbs leave any range fitted to other
+# recordings by 5-10 deg, while what they do is hardly visible.
+DIGIT_FRACTION = 0.025
 
 
 # ---------------------------------------------------------------------- ranges
@@ -179,7 +184,7 @@ class JointRange:
 
     joint: str
     index: int
-    kind: str  # "euler_xyz" or "rotvec"
+    kind: str  # "euler_xyz", "rotvec" (twist, swing y, swing z) or "cone" (swing angle in y)
     checked: tuple[bool, bool, bool]
     lower: np.ndarray
     upper: np.ndarray
@@ -197,6 +202,7 @@ class RangeSet:
         self.joints = np.array([r.index for r in items], dtype=int)
         self.names = [r.joint for r in items]
         self.euler = np.array([r.kind == "euler_xyz" for r in items], dtype=bool)
+        self.cone = np.array([r.kind == "cone" for r in items], dtype=bool)
         self.checked = np.array([r.checked for r in items], dtype=bool).reshape(-1, 3)
         self.lower = np.array([r.lower for r in items]).reshape(-1, 3)
         self.upper = np.array([r.upper for r in items]).reshape(-1, 3)
@@ -216,8 +222,14 @@ class RangeSet:
         out = np.stack([e, other], axis=-2)
         if not np.all(self.euler):
             flat = M[..., ~self.euler, :, :]
-            rv = Rotation.from_matrix(flat.reshape(-1, 3, 3)).as_rotvec().reshape(*flat.shape[:-1])
-            out[..., ~self.euler, :, :] = rv[..., None, :]
+            st = _swing_twist(flat.reshape(-1, 3, 3)).reshape(*flat.shape[:-1])
+            out[..., ~self.euler, :, :] = st[..., None, :]
+        if np.any(self.cone):
+            # The swing's angle alone, in y: it does not depend on how the parent is twisted.
+            c = out[..., self.cone, :, :]
+            c[..., 1] = np.linalg.norm(c[..., 1:], axis=-1)
+            c[..., 2] = 0.0
+            out[..., self.cone, :, :] = c
         return out
 
     def _pick(self, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -239,6 +251,20 @@ class RangeSet:
     def best_coordinates(self, R: np.ndarray) -> np.ndarray:
         """``(..., K, 3)``: the coordinate triple each range check uses."""
         return self._pick(R)[0]
+
+
+def _swing_twist(M: np.ndarray) -> np.ndarray:
+    """``(N, 3)``: the twist angle of rotations ``M (N, 3, 3)`` about the bone (x) and the
+    rotation vector ``(0, y, z)`` of the swing that turns the bone, ``M = swing Rx(twist)``.
+    For a twist-free rotation (2-DoF bones) this is its rotation vector; for 3-DoF joints it
+    keeps the swing's range apart from the twist, which references without rotations (joint
+    tracks) do not determine."""
+    q = Rotation.from_matrix(M).as_quat()  # x, y, z, w
+    twist = 2.0 * np.arctan2(q[:, 0], q[:, 3])
+    swing = Rotation.from_matrix(M) * Rotation.from_rotvec(-twist[:, None] * _EX)
+    out = swing.as_rotvec()
+    out[:, 0] = _wrap(twist)
+    return out
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
@@ -316,20 +342,31 @@ def _data_interval(values: np.ndarray) -> tuple[float, float]:
 
 
 def compute_ranges(
-    skeleton: Skeleton, reference_rotations: np.ndarray | None
+    skeleton: Skeleton, reference_rotations: np.ndarray | None, twist_known: bool = True
 ) -> dict[str, JointRange]:
     """Per-DoF ranges of every moving joint (see the module docstring for the rules).
 
     ``reference_rotations``: ``(N, J, 3, 3)`` relative bone-frame rotations of real motion on
     ``skeleton`` (:class:`sim.poses.Pose`), or None (then only cited limits exist: human
-    built-ins keep those, other skeletons get no ranges)."""
+    built-ins keep those, other skeletons get no ranges). ``twist_known``: False where they
+    were fitted to joint tracks, which show no twist: then a 3-DoF joint's twist is not
+    checked."""
     base = references.builtin_name(skeleton)
     human = base in ("cmu", "h36m")
     frames = _human_frames(skeleton, base) if human else {}
     R_all = reference_rotations
+    # Joint tracks determine a joint's rotation only through bones leaving it; a joint whose
+    # children all sit on it (a wrist with the hand joint at zero offset) could have any share
+    # of its subtree's rotation, so a fitted reference says nothing about it.
+    lever = np.zeros(skeleton.num_joints)  # each joint's longest bone
+    for k in range(1, skeleton.num_joints):
+        p = skeleton.parents[k]
+        lever[p] = max(lever[p], float(np.linalg.norm(skeleton.offsets[k])))
+    turns_a_bone = lever > 1e-9 * skeleton.size
+    digit = (lever < DIGIT_FRACTION * skeleton.size) & turns_a_bone
     out: dict[str, JointRange] = {}
     for j, name in enumerate(skeleton.joint_names):
-        if j == 0 or skeleton.dof[j] == 0:
+        if j == 0 or skeleton.dof[j] == 0 or digit[j] or not (twist_known or turns_a_bone[j]):
             continue
         if human and j in frames:
             P, Q, cited = frames[j]
@@ -341,8 +378,10 @@ def compute_ranges(
                 continue
             P = Q = np.eye(3)
             cited = (None, None, None)
-            kind = "rotvec"
-            checked = (skeleton.dof[j] == 3, True, True)
+            # Without twists (a reference fitted to joint tracks), a 3-DoF joint's swing
+            # components depend on its parent's unknown twist: only the swing angle is checked.
+            kind = "cone" if skeleton.dof[j] == 3 and not twist_known else "rotvec"
+            checked = (skeleton.dof[j] == 3 and twist_known, True, kind == "rotvec")
         lower, upper, sources = np.zeros(3), np.zeros(3), ["", "", ""]
         coords = None
         if R_all is not None:
@@ -354,7 +393,11 @@ def compute_ranges(
             coords = RangeSet({name: box}).best_coordinates(R_all[:, j : j + 1])[:, 0]
         for k in range(3):
             if not checked[k]:
-                sources[k] = "not a DoF (twist of a 2-DoF bone is 0)"
+                sources[k] = (
+                    "not a DoF (twist of a 2-DoF bone is 0)" if skeleton.dof[j] == 2
+                    else "not checked: the reference, joint tracks, shows no twist" if k == 0
+                    else "not checked: the swing angle (y) stands for both swing components"
+                )  # fmt: skip
                 continue
             c = cited[k]
             if coords is not None:
@@ -656,14 +699,15 @@ def build(
     comments. ``ranges`` overrides the computed ranges (used for variants of built-ins, which
     keep the built-in model's ranges)."""
     motions = [reference] if isinstance(reference, Motion) else list(reference or [])
+    motions = [references._on_skeleton(m, skeleton) for m in motions]
     ref_rot = ref_pos = None
     if motions:
-        trajectories = [poses.from_motion(references._on_skeleton(m, skeleton)) for m in motions]
+        trajectories = [poses.from_motion(m) for m in motions]
         ref_rot = np.concatenate([p.rotations for p in trajectories])
         ref_pos = np.concatenate([poses.positions(p) for p in trajectories])
     species = species_for(skeleton, ref_pos)
     if ranges is None:
-        ranges = compute_ranges(skeleton, ref_rot)
+        ranges = compute_ranges(skeleton, ref_rot, all(m.expmap is not None for m in motions))
     draft = _write(skeleton, species, ranges, exclusions=(), reference_label=reference_label)
     exclusions = _overlapping_pairs(draft, skeleton, species)
     return _write(skeleton, species, ranges, exclusions, reference_label=reference_label)

@@ -31,6 +31,7 @@ the definitions version, the model and the reference files.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import hashlib
 import io
 import json
@@ -53,19 +54,34 @@ from sim import drive, mjcf
 from sim import reference as references
 from sim.report import Report
 
-DEFINITIONS_VERSION = "hmrsim-plausibility-1"
+DEFINITIONS_VERSION = "hmrsim-plausibility-2"
 
 # Window shape of the calibration (seconds): what a forecaster sees and what it predicts.
 WINDOW_OBSERVED_S = 1.0
 WINDOW_PREDICTED_S = 2.0
 WINDOW_STRIDE_S = 1.0
-OK_PERCENTILE = 95.0
+# ok: the 99th percentile of real reference windows. Each window faces about ten terms, so at the
+# 95th as many as two in five real windows were penalised somewhere (in-sample, more on new data).
+OK_PERCENTILE = 99.0
 # Freezing: motion energy (mean squared joint speed), smoothed over FREEZE_SMOOTH_S, below this
-# fraction of the observed motion's and below real motion's 5th percentile, to the end.
+# fraction of the observed motion's and below FREEZE_STILL of real motion's 5th percentile, to
+# the end. Real pauses keep sway and marker noise (CMU's stillest seconds sit at about half of
+# that percentile); a forecast that has stopped falls far below a tenth of it.
 FREEZE_FRACTION = 0.05
+FREEZE_STILL = 0.1
 FREEZE_SMOOTH_S = 0.25
-STATIC_OBSERVATION = 0.01  # observed energy below 1 % of the reference's: freezing not assessed
 SPEED_FLOOR = 0.1  # discontinuity denominator: at least 10 % of the reference's mean speed
+# Contacts real motion makes (upper arm on the trunk, thighs together): each body pair may
+# penetrate as deep as real reference motion does in all but PAIR_PERCENTILE % of its frames.
+PAIR_PERCENTILE = 99.0
+# The floor is estimated from the observed frames, so real motion dips below it (marker noise; a
+# foot's capsules reach lower when it rolls from heel to toes): the depth below it that real
+# predicted frames stay within 99 % of the time is allowed.
+GROUND_PERCENTILE = 99.0
+# Tracked input: its bones' mean length may move over a forecast by up to this multiple of the
+# observed frames' mean bone-length drift (their tracking noise and body proportions) before
+# it counts as a stretch; real tracks (fish S6, mouse S2) stay within twice it.
+STRETCH_NOISE = 2.0
 # Ground contact (PhysDiff-style penetrate / float / skate on the capsule body; the skating
 # ratio of Karunratanakul et al. 2023): metres, converted with the model's unit.
 FLOAT_TOLERANCE_M = 0.005
@@ -85,7 +101,7 @@ TERMS = {
     "smoothness": ("jerk_ratio", 0.5, "log", 1.0),
     "discontinuity": ("ratio", 1.0, "log", 0.05),
     "freezing": ("frozen_fraction", 0.2, "linear", 0.0),
-    "bone_length": ("mean_drift", 0.02, "linear", 0.01),
+    "bone_length": ("stretch", 0.02, "linear", 0.01),
     "spectrum": ("kl", None, "linear", 1e-3),
     "ground_penetration": ("mean_depth_rel", 0.005, "linear", 1e-4),
     "floating": ("mean_height_rel", 0.02, "linear", 1e-3),
@@ -192,19 +208,46 @@ def context(skeleton: Skeleton, reference: references.Reference | None = None) -
 
 
 @dataclass
+class Contacts:
+    """Every penetrating self-contact of a trajectory: its frame, body pair and depth."""
+
+    frame: np.ndarray  # (N,) int
+    pair: np.ndarray  # (N,) int: b1 * nbody + b2, b1 < b2
+    depth: np.ndarray  # (N,) skeleton units, > 0
+
+    def slice(self, lo: int, hi: int) -> Contacts:
+        keep = (self.frame >= lo) & (self.frame < hi)
+        return Contacts(self.frame[keep] - lo, self.pair[keep], self.depth[keep])
+
+    def deepest(self, frames: int, allowance: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """Per frame, the largest depth beyond its pair's ``allowance`` (0: none) and that
+        pair (-1: none)."""
+        excess = self.depth - (allowance[self.pair] if allowance is not None else 0.0)
+        keep = excess > 0
+        f, e, q = self.frame[keep], excess[keep], self.pair[keep]
+        depth, pair = np.zeros(frames), np.full(frames, -1)
+        if len(f):
+            order = np.lexsort((e, f))  # by frame, then depth: each frame's deepest is last
+            f, e, q = f[order], e[order], q[order]
+            last = np.r_[np.flatnonzero(np.diff(f)), len(f) - 1]
+            depth[f[last]], pair[f[last]] = e[last], q[last]
+        return depth, pair
+
+
+@dataclass
 class Series:
     """Per-frame quantities of a trajectory (one MuJoCo pass); metrics slice them."""
 
     fps: float
     positions: np.ndarray  # (T, J, 3) world joint positions (MuJoCo xpos)
     limit_excess: np.ndarray  # (T, K, 3) radians
-    pen_depth: np.ndarray  # (T,) deepest self-contact (0: none)
-    pen_pair: np.ndarray  # (T, 2) body ids of that contact (-1: none)
+    contacts: Contacts
     has_root: bool
     lowest: np.ndarray | None = None  # (T,) lowest body point along up (ground skeletons)
     force_ratio: np.ndarray | None = None  # (T,) root force / weight, NaN at the ends
     bone_drift: np.ndarray | None = None  # (T,) position-space fits
     joint_residual: np.ndarray | None = None
+    bone_lengths: np.ndarray | None = None  # (T, B) raw bone lengths of position-space input
 
     @property
     def rel(self) -> np.ndarray:
@@ -215,9 +258,9 @@ class Series:
             return None if x is None else x[lo:hi]
 
         return Series(
-            self.fps, self.positions[lo:hi], self.limit_excess[lo:hi], self.pen_depth[lo:hi],
-            self.pen_pair[lo:hi], self.has_root, cut(self.lowest), cut(self.force_ratio),
-            cut(self.bone_drift), cut(self.joint_residual),
+            self.fps, self.positions[lo:hi], self.limit_excess[lo:hi],
+            self.contacts.slice(lo, hi), self.has_root, cut(self.lowest), cut(self.force_ratio),
+            cut(self.bone_drift), cut(self.joint_residual), cut(self.bone_lengths),
         )  # fmt: skip
 
 
@@ -267,8 +310,7 @@ def frame_series(traj: drive.Trajectory, ctx: Context | None = None) -> Series:
     qpos = traj.qpos
     ground = traj.has_root and ctx.ground and T >= 3
     xpos = np.empty((T, m.nbody, 3))
-    depth = np.zeros(T)
-    pair = np.full((T, 2), -1, dtype=int)
+    hits: list[tuple[int, np.ndarray, np.ndarray]] = []
     force = np.full((T, 3), np.nan) if ground else None
     flags = int(m.opt.disableflags)
     no_contact = flags | int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
@@ -295,15 +337,21 @@ def frame_series(traj: drive.Trajectory, ctx: Context | None = None) -> Series:
         xpos[t] = xp
         if d.ncon:
             dist = d.contact.dist
-            k = int(np.argmin(dist))
-            if dist[k] < 0:
-                depth[t] = -dist[k]
-                pair[t] = (geom_body[d.contact.geom1[k]], geom_body[d.contact.geom2[k]])
+            k = np.flatnonzero(dist < 0)
+            if len(k):
+                b1, b2 = geom_body[d.contact.geom1[k]], geom_body[d.contact.geom2[k]]
+                hits.append((t, np.minimum(b1, b2) * m.nbody + np.maximum(b1, b2), -dist[k]))
     positions = xpos[:, ctx.bodies]
     excess = ctx.ranges.excess(traj.pose.rotations[:, ctx.ranges.joints]) if len(
         ctx.ranges
     ) else np.zeros((T, 0, 3))  # fmt: skip
-    s = Series(traj.fps, positions, excess, depth, pair, traj.has_root)
+    contacts = Contacts(
+        np.concatenate([np.full(len(q), t) for t, q, _ in hits]).astype(int) if hits
+        else np.zeros(0, dtype=int),
+        np.concatenate([q for _, q, _ in hits]).astype(int) if hits else np.zeros(0, dtype=int),
+        np.concatenate([e for _, _, e in hits]) if hits else np.zeros(0),
+    )  # fmt: skip
+    s = Series(traj.fps, positions, excess, contacts, traj.has_root)
     if ground:
         s.lowest = mjcf.lowest_points(positions, ctx.capsules, ctx.up)
         weight = float(np.sum(m.body_mass)) * float(np.linalg.norm(m.opt.gravity))
@@ -313,6 +361,7 @@ def frame_series(traj: drive.Trajectory, ctx: Context | None = None) -> Series:
     if traj.fit is not None:
         s.bone_drift = traj.fit.bone_drift
         s.joint_residual = traj.fit.joint_residual
+        s.bone_lengths = traj.fit.bone_lengths
     return s
 
 
@@ -333,6 +382,9 @@ class ReferenceStats:
     force_p99: float  # 99th percentile of the frame root force / weight (NaN: n/a)
     blocks: np.ndarray  # (N, fps, D) one-second blocks of root-relative positions
     windows: dict[str, np.ndarray] = field(default_factory=dict)  # metric -> window values
+    # Per body pair (b1 * nbody + b2), how deep real motion's contacts go (PAIR_PERCENTILE).
+    pair_allowance: np.ndarray | None = None
+    ground_allowance: float = 0.0  # depth below the observed floor real motion reaches, units
 
     def ok(self, term: str, per_second: bool = False) -> float:
         """The metric's 95th percentile over the reference windows (over their one-second
@@ -357,10 +409,12 @@ class ReferenceStats:
             "fps": self.fps, "source": self.source, "frames": self.frames,
             "jerk_ref": self.jerk_ref, "speed_mean": self.speed_mean,
             "energy_mean": self.energy_mean, "still_energy": self.still_energy,
-            "force_p99": self.force_p99,
+            "force_p99": self.force_p99, "ground_allowance": self.ground_allowance,
             "definitions": DEFINITIONS_VERSION,
         }  # fmt: skip
         arrays = {f"w:{k}": v for k, v in self.windows.items()}
+        if self.pair_allowance is not None:
+            arrays["pair_allowance"] = self.pair_allowance
         buffer = io.BytesIO()
         np.savez_compressed(buffer, meta=np.array(json.dumps(meta)), blocks=self.blocks, **arrays)
         return buffer.getvalue()
@@ -371,9 +425,13 @@ class ReferenceStats:
             meta = json.loads(str(f["meta"]))
             windows = {k[2:]: f[k] for k in f.files if k.startswith("w:")}
             blocks = f["blocks"]
+            pairs = f["pair_allowance"] if "pair_allowance" in f.files else None
+        if meta.get("definitions") != DEFINITIONS_VERSION:
+            raise ValueError(f"{path}: statistics of definitions {meta.get('definitions')}")
         return cls(
             meta["fps"], meta["source"], meta["frames"], meta["jerk_ref"], meta["speed_mean"],
             meta["energy_mean"], meta["still_energy"], meta["force_p99"], blocks, windows,
+            pairs, meta["ground_allowance"],
         )  # fmt: skip
 
 
@@ -492,6 +550,9 @@ def _compute_reference(ctx: Context, ref: references.Reference, fps: float) -> R
             f"reference motion for {ctx.skeleton.name!r} has no {WINDOW_OBSERVED_S:g} + "
             f"{WINDOW_PREDICTED_S:g} s window"
         )
+    stats.pair_allowance = _pair_allowance(series, ctx.model.nbody)
+    if all(s.lowest is not None for s in series):
+        stats.ground_allowance = _ground_allowance(starts, obs, pred)
     smooth = np.concatenate([_smoothed_energy(r, fps) for r in rel])
     # Floored so that an exactly motionless forecast is always below it, even where tracking
     # dropouts (repeated frames) make real motion's low percentiles zero.
@@ -520,6 +581,38 @@ def _compute_reference(ctx: Context, ref: references.Reference, fps: float) -> R
                             collected.setdefault(f"second:{term}.{k}", []).append(float(v))
     stats.windows = {k: np.array(v) for k, v in collected.items()}
     return stats
+
+
+def _pair_allowance(series: list[Series], nbody: int) -> np.ndarray:
+    """``(nbody^2,)``: per body pair, the PAIR_PERCENTILE of its deepest contact per frame over
+    all reference frames (frames without one count as 0), so contacts real motion makes often
+    are allowed as deep as it makes them, and rare ones not at all."""
+    frames = sum(len(s.positions) for s in series)
+    per_pair: dict[int, list[np.ndarray]] = {}
+    for s in series:
+        c = s.contacts
+        key = c.frame * (nbody * nbody) + c.pair
+        order = np.lexsort((c.depth, key))  # each (frame, pair)'s deepest contact last
+        key, depth = key[order], c.depth[order]
+        last = np.r_[np.flatnonzero(np.diff(key)), len(key) - 1] if len(key) else key
+        for q in np.unique(c.pair):
+            per_pair.setdefault(int(q), []).append(depth[last][key[last] % (nbody * nbody) == q])
+    out = np.zeros(nbody * nbody)
+    for q, parts in per_pair.items():
+        depths = np.concatenate(parts)
+        full = np.concatenate([np.zeros(frames - len(depths)), depths])
+        out[q] = float(np.percentile(full, PAIR_PERCENTILE))
+    return out
+
+
+def _ground_allowance(starts: list[tuple[Series, int]], obs: int, pred: int) -> float:
+    """How far below the floor estimated from a window's observed frames real predicted frames
+    go (GROUND_PERCENTILE over all reference windows' predicted frames)."""
+    depths = []
+    for s, lo in starts:
+        low = s.lowest[lo : lo + obs + pred]
+        depths.append(np.maximum(low[:obs].min() - low[obs:], 0.0))
+    return float(np.percentile(np.concatenate(depths), GROUND_PERCENTILE))
 
 
 def _window_frames(fps: float) -> tuple[int, int]:
@@ -555,12 +648,14 @@ def _frozen_fraction(rel: np.ndarray, obs: int, fps: float, stats: ReferenceStat
     T = len(rel) - obs
     energy = (_speeds(rel, fps) ** 2).mean(axis=1)  # energy[t - 1]: frame t
     observed = energy[: max(obs - 1, 0)]
-    if obs < 2 or observed.mean() < STATIC_OBSERVATION * stats.energy_mean:
+    # Only an observation that is itself as still as a freeze leaves nothing to tell apart.
+    still = FREEZE_STILL * stats.still_energy if np.isfinite(stats.still_energy) else 0.0
+    if obs < 2 or observed.mean() <= still:
         return 0.0, None, np.zeros(T, dtype=bool), "observed motion is static: not assessed"
     smooth = _smoothed_energy(rel, fps)[obs - 1 :]
     threshold = FREEZE_FRACTION * observed.mean()
     if np.isfinite(stats.still_energy):
-        threshold = min(threshold, stats.still_energy)
+        threshold = min(threshold, FREEZE_STILL * stats.still_energy)
     below = smooth < threshold
     # Frozen from the first frame after which every later frame is below.
     tail = np.flip(np.cumprod(np.flip(below))).astype(bool)
@@ -605,42 +700,54 @@ def evaluate(s: Series, obs: int, stats: ReferenceStats, ctx: Context) -> Evalua
             values["joint_limits"]["worst_joint"] = ctx.ranges.names[worst[1]]
     else:
         notes.append("joint_limits: the model has no ranges (no reference motion)")
-    # Self-penetration.
-    depth_rel = P.pen_depth / ctx.size
+    # Self-penetration: raw contacts, and the depth beyond what real motion shows per pair.
+    raw, _ = P.contacts.deepest(T, None)
+    depth, pair = P.contacts.deepest(T, stats.pair_allowance)
+    depth_rel = depth / ctx.size
     values["self_penetration"] = {
-        "rate": float(np.mean(P.pen_depth > 0)),
-        "mean_depth": float(P.pen_depth[P.pen_depth > 0].mean()) if np.any(P.pen_depth > 0)
-        else 0.0,
-        "max_depth": float(P.pen_depth.max()),
-        "max_depth_rel": float(depth_rel.max()),
+        "rate": float(np.mean(raw > 0)),
+        "mean_depth": float(raw[raw > 0].mean()) if np.any(raw > 0) else 0.0,
+        "max_depth": float(raw.max()),
+        "max_depth_rel": float(raw.max() / ctx.size),
+        "excess_rate": float(np.mean(depth > 0)),
         "frame_depth_rel": float(depth_rel.mean()),
     }  # fmt: skip
     frame["self_penetration"] = depth_rel
-    if np.any(P.pen_depth > 0):
-        t = int(np.argmax(P.pen_depth))
-        b1, b2 = P.pen_pair[t]
+    if np.any(depth > 0):
+        b1, b2 = divmod(int(pair[int(np.argmax(depth))]), ctx.model.nbody)
         values["self_penetration"]["worst_pair"] = (
-            f"{ctx.model.body(int(b1)).name}/{ctx.model.body(int(b2)).name}"
+            f"{ctx.model.body(b1).name}/{ctx.model.body(b2).name}"
         )
     rel = s.rel
-    # Smoothness: jerk of the predicted frames, relative to the reference.
+    # Smoothness: jerk of the predicted frames, relative to the reference's or, where the
+    # observation is noisier (a tracker's jitter), to the observed frames' own (median).
     jerk = _jerk(rel[obs:], fps)
-    if len(jerk) and stats.jerk_ref > 0:
+    observed_jerk = _jerk(rel[:obs], fps)
+    noise_floor = float(np.median(observed_jerk)) if len(observed_jerk) else 0.0
+    base_jerk = max(stats.jerk_ref, noise_floor)
+    if len(jerk) and base_jerk > 0:
         values["smoothness"] = {
             "jerk": float(jerk.mean()),
-            "jerk_ratio": float(jerk.mean() / stats.jerk_ref),
+            "observed_jerk": noise_floor,
+            "jerk_ratio": float(jerk.mean() / base_jerk),
         }
-        frame["smoothness"] = np.concatenate([np.full(3, np.nan), jerk / stats.jerk_ref])
+        frame["smoothness"] = np.concatenate([np.full(3, np.nan), jerk / base_jerk])
     # Discontinuity at the first forecast frame.
     if obs >= 2:
         x = s.positions if s.has_root else rel
         jump = np.linalg.norm(x[obs] - 2 * x[obs - 1] + x[obs - 2], axis=-1).mean()
         observed_speed = _speeds(x[:obs], fps).mean() / fps
+        # The observed frames' own mean second difference: a tracker's noise floor, which a
+        # real continuation's first frame shows too.
+        observed_accel = (
+            np.linalg.norm(np.diff(x[:obs], 2, axis=0), axis=-1).mean() if obs >= 3 else 0.0
+        )
         floor = SPEED_FLOOR * stats.speed_mean / fps
         values["discontinuity"] = {
             "jump": float(jump),
             "observed_step": float(observed_speed),
-            "ratio": float(jump / max(observed_speed, floor)),
+            "observed_accel": float(observed_accel),
+            "ratio": float(jump / max(observed_speed, observed_accel, floor)),
         }
     # Freezing.
     frac, t_freeze, frozen, note = _frozen_fraction(rel, obs, fps, stats)
@@ -653,12 +760,24 @@ def evaluate(s: Series, obs: int, stats: ReferenceStats, ctx: Context) -> Evalua
         notes.append(f"freezing: {note}")
     # Bone lengths (position-space forecasts).
     if P.bone_drift is not None:
+        # Tracked input changes bone lengths from frame to frame (noise, and the skeleton's
+        # lengths are a median over other animals), so the forecast is judged on how far each
+        # bone's length moves away from its mean over the observed frames: noise averages out
+        # over the frames, a stretch does not.
+        rest = ctx.skeleton.lengths[1:]
+        base = s.bone_lengths[:obs].mean(axis=0) if obs else rest[rest > 1e-9]
+        change = np.abs(P.bone_lengths / base - 1.0)  # (T, B)
+        stretch = np.abs(P.bone_lengths.mean(axis=0) / base - 1.0).mean()
+        observed_drift = float(s.bone_drift[:obs].mean()) if obs else 0.0
         values["bone_length"] = {
             "mean_drift": float(P.bone_drift.mean()),
             "max_drift": float(P.bone_drift.max()),
+            "observed_drift": observed_drift,
+            "stretch": float(stretch),
+            "noise_ok": STRETCH_NOISE * observed_drift,
             "joint_residual_rel": float(P.joint_residual.mean() / ctx.size),
         }
-        frame["bone_length"] = P.bone_drift
+        frame["bone_length"] = change.mean(axis=1)
     # Spectrum.
     blocks = _blocks(rel[obs:], fps)
     if len(blocks) and len(stats.blocks):
@@ -675,7 +794,7 @@ def evaluate(s: Series, obs: int, stats: ReferenceStats, ctx: Context) -> Evalua
         base = s.lowest[:obs].min() if obs else ctx.floor
         h = P.lowest - base
         tol = ctx.unit(FLOAT_TOLERANCE_M)
-        pen = np.maximum(-h, 0.0)
+        pen = np.maximum(-h - stats.ground_allowance, 0.0)
         flt = np.maximum(h - tol, 0.0)
         values["ground_penetration"] = {
             "rate": float(np.mean(pen > tol)),
@@ -720,11 +839,16 @@ def evaluate(s: Series, obs: int, stats: ReferenceStats, ctx: Context) -> Evalua
 
 
 def term_factor(
-    term: str, value: float | None, stats: ReferenceStats, per_second: bool = False
+    term: str,
+    value: float | None,
+    stats: ReferenceStats,
+    per_second: bool = False,
+    noise_ok: float = 0.0,
 ) -> dict:
-    """``{value, ok, penalty, factor}`` of one score term."""
+    """``{value, ok, penalty, factor}`` of one score term; ``noise_ok``: a floor of ``ok`` the
+    rollout's own observed frames set (their noise)."""
     key, scale, kind, _ = TERMS[term]
-    ok = stats.ok(term, per_second and term != "discontinuity")
+    ok = max(stats.ok(term, per_second and term != "discontinuity"), noise_ok)
     if value is None or not np.isfinite(value):
         return {"value": None, "ok": ok, "penalty": 0.0, "factor": 1.0}
     if kind == "log":
@@ -743,7 +867,11 @@ def score_terms(
     for term, (key, *_rest) in TERMS.items():
         if term not in values or values[term].get(key) is None:
             continue
-        terms[term] = {"input": key, **term_factor(term, values[term][key], stats, per_second)}
+        noise_ok = values[term].get("noise_ok") or 0.0
+        terms[term] = {
+            "input": key,
+            **term_factor(term, values[term][key], stats, per_second, noise_ok),
+        }
         total *= terms[term]["factor"]
     return 100.0 * total, terms
 
@@ -812,10 +940,7 @@ def resolve_reference(
 
 
 def _without_spectra(stats: ReferenceStats) -> ReferenceStats:
-    return ReferenceStats(
-        stats.fps, stats.source, stats.frames, stats.jerk_ref, stats.speed_mean,
-        stats.energy_mean, stats.still_energy, stats.force_p99, stats.blocks[:0], stats.windows,
-    )  # fmt: skip
+    return dataclasses.replace(stats, blocks=stats.blocks[:0])
 
 
 def score(

@@ -93,10 +93,18 @@ def test_every_moving_joint_has_ranges_with_sources(name: str) -> None:
     text = mjcf.builtin_xml_path(name).read_text()
     ranges = mjcf.joint_ranges(sk)
     moving = {sk.joint_names[j] for j in range(1, sk.num_joints) if sk.dof[j]}
+    lever = {sk.joint_names[sk.parents[k]]: 0.0 for k in range(1, sk.num_joints)}
+    for k in range(1, sk.num_joints):
+        p = sk.joint_names[sk.parents[k]]
+        lever[p] = max(lever[p], float(np.linalg.norm(sk.offsets[k])))
+    digits = {n for n, v in lever.items() if 0 < v < mjcf.DIGIT_FRACTION * sk.size}
     if name == "h36m":
         assert set(ranges) == moving & set(references.H36M_FROM_CMU)
     else:
-        assert set(ranges) == moving
+        # Every moving joint but the digits (cmu: hands, fingers and thumbs).
+        assert set(ranges) == moving - digits
+        assert digits == ({"lhand", "lfingers", "lthumb", "rhand", "rfingers", "rthumb"}
+                          if name == "cmu" else set())  # fmt: skip
     for joint, r in ranges.items():
         assert np.all(r.lower[list(r.checked)] < r.upper[list(r.checked)])
         # A comment per checked DoF, in front of the joint, naming its source.

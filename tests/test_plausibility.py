@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from bench import plausibility as bench
+from bench import sources as real_sources
 from forecast import skeleton as skeletons
 from forecast.rollout import Rollout
 from sim import drive, mjcf, poses
@@ -33,16 +34,36 @@ def _private_cache(tmp_path_factory):
         os.environ["HMRSIM_CACHE"] = old
 
 
-@pytest.mark.parametrize("name", ["cmu", "fish", "mouse"])
-def test_held_out_real_motion_scores_high(data_dir: Path, name: str) -> None:
-    result = bench.real_motion(name, data_dir, max_windows=16)
-    assert result["windows"] >= 8
-    assert result["median_score"] >= 90
+@pytest.mark.parametrize("name", ["cmu test", "AMC 01_01", "fish S6", "mouse S2"])
+def test_unseen_real_motion_scores_as_real(data_dir: Path, name: str) -> None:
+    """Real recordings the references were not made of score high, and above frozen and
+    linear-position forecasts of the same observations."""
+    source = next(s for s in real_sources.SOURCES if s.name == name)
+    assert source.section == "unseen"
+    r = real_sources.evaluate_source(source, data_dir, max_windows=8)
+    assert r["windows"] == 8 and r["median"] >= 90
+    assert r["auc"]["frozen"] >= 0.99 and r["auc"]["linear_pos"] >= 0.99
 
 
-def test_h36m_has_no_real_recordings_to_score(data_dir: Path) -> None:
-    result = bench.real_motion("h36m", data_dir)
-    assert result["median_score"] is None and "H3.6M" in result["note"]
+def test_h36m_ranges_false_alarm_in_the_benchmark(data_dir: Path) -> None:
+    h = bench.h36m_ranges(data_dir)
+    assert h["samples"] == 5000 and h["max_false_alarm"] <= 0.005
+
+
+def test_auc_counts_ties_half() -> None:
+    assert real_sources.auc([100.0, 90.0], [10.0, 90.0]) == pytest.approx(0.875)
+    assert real_sources.auc([50.0], [60.0]) == 0.0
+
+
+def test_amc_motion_lands_on_the_cmu_skeleton(data_dir: Path) -> None:
+    from forecast import datasets
+
+    amc = datasets.load_path(data_dir / "cmu_asfamc" / "01_01.amc")[0]
+    m = real_sources.amc_on_cmu(amc)
+    assert m.skeleton is skeletons.get("cmu") and m.num_frames == amc.num_frames
+    # Root in cmu units: a 1.7 m subject's hips about 0.9-1.0 m up.
+    hips_m = np.median(m.expmap[:, 1]) * mjcf.METERS_PER_UNIT["cmu"]
+    assert 0.7 < hips_m < 1.2
 
 
 @pytest.mark.parametrize("name", sorted(bench.CORRUPTIONS))
