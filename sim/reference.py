@@ -46,6 +46,7 @@ class Reference:
         *,
         loader: Callable[[], tuple[Motion, ...]] | None = None,
         fingerprint: str | None = None,
+        retargeted: bool = False,
     ) -> None:
         if motions is None and loader is None:
             raise ValueError("a Reference needs motions or a loader")
@@ -54,6 +55,9 @@ class Reference:
         self.source = source  # without file paths: it goes into committed model files
         self.location = location  # where it was read from
         self.fingerprint = fingerprint
+        # Motion of another skeleton carried over: its joint rotations are not this skeleton's
+        # own (rest poses differ), so they must not calibrate joint limits.
+        self.retargeted = retargeted
 
     @property
     def motions(self) -> tuple[Motion, ...]:
@@ -74,7 +78,7 @@ class Reference:
         return Reference(
             None, self.source, self.location,
             loader=lambda: tuple(_on_skeleton(m, skeleton) for m in parent.motions),
-            fingerprint=self.fingerprint,
+            fingerprint=self.fingerprint, retargeted=self.retargeted,
         )  # fmt: skip
 
 
@@ -186,6 +190,7 @@ def builtin_reference(name: str, data_dir: str | Path, split: str = "train") -> 
                 str(cmu_root),
                 loader=retarget,
                 fingerprint=fp,
+                retargeted=True,
             )
     raise UserError(f"no {name} {split} recordings found in {data_dir} (see --data-dir)")
 
