@@ -18,11 +18,12 @@ Per source: the median and 10th percentile of the real windows' scores and, per 
 the AUC: the chance that a real window scores above a forecast window (ties count half).
 
 The data are split as follows. **Calibration data** are what the references are made of (the
-training splits: CMU ``cmu_mocap_expmap/train``, fish S1 S2, mouse S1 S3 S4, and the BVH clip
-01_01 for the BVH skeleton), scored in-sample. **Unseen data** are everything else in the data
+training splits: CMU ``cmu_mocap_expmap/train``, fish S1 S2, mouse S1 S3 S4, and the BVH clips
+01_01 and 131_01 for BVH skeletons), scored in-sample. **Unseen data** are everything else in the data
 folder: the CMU test split, the ASF/AMC clip 01_01 (CMU subject 01, a subject the benchmark
-split does not have) on the cmu skeleton, the BVH clips 131_01 and 131_02 (subject 131) on their
-own skeletons with 01_01.bvh as ``--reference``, fish S6 and mouse S2. Tracked animals (fish,
+split does not have) on the cmu skeleton, the BVH clip 131_02 on its own skeleton (a skeleton
+that is no built-in, with 01_01.bvh and 131_01.bvh as ``--reference``; those two are its
+calibration data), fish S6 and mouse S2. Tracked animals (fish,
 mouse) are scored as position-space forecasts of the raw tracks, which is what a tracker gives;
 the mocap sources as Lie-space forecasts.
 """
@@ -74,8 +75,17 @@ def _bvh(*stems: str) -> Callable[[Path], list[Motion]]:
     return lambda d: [datasets.load_path(d / "cmu_bvh" / f"{s}.bvh")[0] for s in stems]
 
 
-def _bvh_reference(stem: str) -> Callable[[Path, Motion], references.Reference]:
-    return lambda d, m: references.load_reference(d / "cmu_bvh" / f"{stem}.bvh", m.skeleton)
+_BVH_CALIBRATION = ("01_01", "131_01")
+
+
+def _bvh_reference(d: Path, m: Motion) -> references.Reference:
+    """The calibration BVH clips carried onto ``m``'s skeleton (its own file's skeleton)."""
+    paths = [d / "cmu_bvh" / f"{s}.bvh" for s in _BVH_CALIBRATION]
+    motions = tuple(references._on_skeleton(datasets.load_path(p)[0], m.skeleton) for p in paths)
+    return references.Reference(
+        motions, f"cmu_bvh {' + '.join(_BVH_CALIBRATION)}", str(d / "cmu_bvh"),
+        fingerprint=f"bvh:{references.files_fingerprint(*paths)}",
+    )  # fmt: skip
 
 
 def amc_on_cmu(motion: Motion) -> Motion:
@@ -105,15 +115,14 @@ SOURCES = (
            _split("fish", "train"), _train("fish"), 50.0, tracked=True),
     Source("mouse S1 S3 S4", "calibration", "mouse training tracks (their own reference)",
            _split("mouse", "train"), _train("mouse"), 25.0, tracked=True),
-    Source("BVH 01_01", "calibration", "cmu_bvh/01_01.bvh (its own reference)",
-           _bvh("01_01"), _bvh_reference("01_01"), 60.0),
+    Source("BVH 01_01 131_01", "calibration", "cmu_bvh/01_01.bvh and 131_01.bvh, each on its own "
+           "skeleton (both its reference)", _bvh(*_BVH_CALIBRATION), _bvh_reference, 60.0),
     Source("cmu test", "unseen", "cmu_mocap_expmap/test; reference: the train split",
            _split("cmu", "test"), _train("cmu"), 60.0),
     Source("AMC 01_01", "unseen", "cmu_asfamc/01_01.amc on the cmu skeleton; reference: cmu "
            "train", _amc, _train("cmu"), 60.0),
-    Source("BVH 131_01 131_02", "unseen", "cmu_bvh/131_0*.bvh (subject 131, another exporter) "
-           "on their own skeletons; reference: 01_01.bvh", _bvh("131_01", "131_02"),
-           _bvh_reference("01_01"), 60.0),
+    Source("BVH 131_02", "unseen", "cmu_bvh/131_02.bvh on its own skeleton; reference: "
+           "01_01.bvh + 131_01.bvh", _bvh("131_02"), _bvh_reference, 60.0),
     Source("fish S6", "unseen", "fish test tracks; reference: S1 S2",
            _split("fish", "test"), _train("fish"), 50.0, tracked=True),
     Source("mouse S2", "unseen", "mouse test tracks; reference: S1 S3 S4",
