@@ -43,6 +43,23 @@ def test_unseen_real_motion_scores_as_real(data_dir: Path, name: str) -> None:
     r = real_sources.evaluate_source(source, data_dir, max_windows=8)
     assert r["windows"] == 8 and r["median"] >= 90
     assert r["auc"]["frozen"] >= 0.99 and r["auc"]["linear_pos"] >= 0.99
+    if name == "fish S6":  # tracked, noisy: still, 10 % jitter on its future is caught
+        assert r["median_forecast"]["jitter"] < 80
+
+
+def test_contacts_beyond_their_pair_allowance() -> None:
+    """Per frame, the deepest contact beyond its body pair's allowance, and that pair."""
+    contacts = pl.Contacts(np.array([0, 0, 1, 3]), np.array([5, 7, 5, 7]),
+                           np.array([0.2, 0.5, 0.1, 0.3]))  # fmt: skip
+    depth, pair = contacts.deepest(4, None)
+    np.testing.assert_allclose(depth, [0.5, 0.1, 0.0, 0.3])
+    assert list(pair) == [7, 5, -1, 7]
+    allowance = np.zeros(8)
+    allowance[7] = 0.45  # pair 7 touches this deep in real motion
+    depth, pair = contacts.deepest(4, allowance)
+    np.testing.assert_allclose(depth, [0.2, 0.1, 0.0, 0.0], atol=1e-12)
+    assert list(pair) == [5, 5, -1, -1]
+    assert list(contacts.slice(1, 4).frame) == [0, 2]
 
 
 def test_h36m_ranges_false_alarm_in_the_benchmark(data_dir: Path) -> None:
@@ -347,3 +364,17 @@ def test_cli_custom_skeleton_with_a_reference_reports_joint_limits(tmp_path: Pat
     assert main(["score", str(cv), "--reference", str(ref), "--json", str(out)]) == 0
     bad = json.loads(out.read_text())
     assert bad["terms"]["joint_limits"]["factor"] < 0.5 and bad["score"] < d["score"]
+
+
+def test_real_contacts_and_floor_set_the_allowances(cmu) -> None:
+    """Calibrated on CMU training motion: the pairs real people bring into contact (a hand on
+    the thigh) get an allowance, the others none; the floor estimated from observed frames
+    gets a centimetre-scale one."""
+    sk, stats, _ = cmu
+    ground_mm = stats.ground_allowance * mjcf.METERS_PER_UNIT["cmu"] * 1000
+    assert 5 < ground_mm < 40
+    model = pl.context(sk).model
+    pairs = {tuple(model.body(int(b)).name for b in divmod(int(q), model.nbody))
+             for q in np.flatnonzero(stats.pair_allowance)}  # fmt: skip
+    assert ("rfemur", "rhand") in pairs and len(pairs) < 20
+    assert not any("lowerback" in p or "upperback" in p for p in pairs)
