@@ -19,13 +19,13 @@ the AUC: the chance that a real window scores above a forecast window (ties coun
 
 The data are split as follows. **Calibration data** are what the references are made of (the
 training splits: CMU ``cmu_mocap_expmap/train``, fish S1 S2, mouse S1 S3 S4, and the BVH clips
-01_01 and 131_01 for BVH skeletons), scored in-sample. **Unseen data** are everything else in the data
-folder: the CMU test split, the ASF/AMC clip 01_01 (CMU subject 01, a subject the benchmark
-split does not have) on the cmu skeleton, the BVH clip 131_02 on its own skeleton (a skeleton
-that is no built-in, with 01_01.bvh and 131_01.bvh as ``--reference``; those two are its
-calibration data), fish S6 and mouse S2. Tracked animals (fish,
-mouse) are scored as position-space forecasts of the raw tracks, which is what a tracker gives;
-the mocap sources as Lie-space forecasts.
+01_01 and 131_01 for BVH skeletons), scored in-sample. **Unseen data** are everything else in
+the data folder: the CMU test split, the ASF/AMC clip 01_01 (CMU subject 01, a subject the
+benchmark split does not have) on the cmu skeleton, the BVH clip 131_02 on its own skeleton (a
+skeleton that is no built-in, with 01_01.bvh and 131_01.bvh as ``--reference``; those two are
+its calibration data), fish S6 and mouse S2. Tracked animals (fish, mouse) are scored as
+position-space forecasts of the raw tracks, which is what a tracker gives; the mocap sources as
+Lie-space forecasts.
 """
 
 from __future__ import annotations

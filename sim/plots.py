@@ -13,7 +13,7 @@ from sim.report import Report
 
 def plot_timeline(report: Report, path: str | Path) -> Path:
     """Per-second score and metric timelines of a rollout, each metric against the band real
-    motion stays in (below its 95th percentile over one-second blocks of the reference)."""
+    motion stays in (below its 99th percentile over one-second blocks of the reference)."""
     data = report.data
     timeline = data.get("timeline")
     if not timeline or not timeline["second"]:

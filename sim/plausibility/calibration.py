@@ -57,7 +57,7 @@ class ReferenceStats:
     ground_allowance: float = 0.0  # depth below the observed floor real motion reaches, units
 
     def ok(self, term: str, per_second: bool = False) -> float:
-        """The metric's 95th percentile over the reference windows (over their one-second
+        """The metric's OK_PERCENTILE (99th) over the reference windows (over their one-second
         blocks for the timeline), at least the term's floor."""
         key, _, _, floor = TERMS[term]
         values = self.windows.get(f"second:{term}.{key}") if per_second else None

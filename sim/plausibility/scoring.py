@@ -84,7 +84,7 @@ def _timeline(ev: Evaluation, s: Series, obs: int, stats: ReferenceStats) -> dic
         if k == 0 and "discontinuity" in ev.values:
             b = {**b, "discontinuity": ev.values["discontinuity"]}
         out["score"].append(score_terms(b, stats, per_second=True)[0])
-    # What real motion reaches in one second (95th percentile): the band plots draw.
+    # What real motion reaches in one second (99th percentile): the band plots draw.
     out["ok"] = {t: stats.ok(t, per_second=True) for t in terms}
     return out
 
