@@ -44,13 +44,15 @@ CALIBRATION_SPECTRA = 64  # reference windows whose spectra (and timeline blocks
 # ok divided by the scale (so an excess of one scale halves the factor); "log" terms measure the
 # excess as log2(value / ok); a scale of None means "ok itself". The floor keeps ok from being
 # 0 where real motion never shows the artefact (any trace would otherwise be infinitely bad).
+# bone_length: mocap keeps its bones exactly, so its floor is a tolerance, half a percent (a
+# linear extrapolation of a nearly still pose stretches the bones by 0.5-1 % in 2 s).
 TERMS = {
     "joint_limits": ("frame_excess_deg", 10.0, "linear", 0.5),
     "self_penetration": ("frame_depth_rel", 0.005, "linear", 1e-4),
     "smoothness": ("jerk_ratio", 0.5, "log", 1.0),
     "discontinuity": ("ratio", 1.0, "log", 0.05),
     "freezing": ("frozen_fraction", 0.2, "linear", 0.0),
-    "bone_length": ("stretch", 0.02, "linear", 0.01),
+    "bone_length": ("stretch", 0.02, "linear", 0.005),
     "spectrum": ("kl", None, "linear", 1e-3),
     "ground_penetration": ("mean_depth_rel", 0.005, "linear", 1e-4),
     "floating": ("mean_height_rel", 0.02, "linear", 1e-3),
