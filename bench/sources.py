@@ -41,6 +41,7 @@ from forecast import skeleton as skeletons
 from forecast.errors import UserError
 from forecast.motion import Motion
 from forecast.rollout import Rollout
+from forecast.skeleton import Skeleton
 from sim import mjcf, poses
 from sim import plausibility as pl
 from sim import reference as references
@@ -134,7 +135,7 @@ SOURCES = (
 class Clip:
     """One window of real motion: its free vector, world root and joint positions."""
 
-    skeleton: object
+    skeleton: Skeleton
     fps: float
     free: np.ndarray
     root: np.ndarray
@@ -178,7 +179,7 @@ def _continued(x: np.ndarray, obs: int) -> np.ndarray:
     return out
 
 
-def forecast(c: Clip, kind: str, rng: np.random.Generator) -> Rollout:
+def rollout_of(c: Clip, kind: str, rng: np.random.Generator) -> Rollout:
     """The real window (``kind="real"``) or one of :data:`FORECASTS` of its observation."""
     obs = c.obs
     if kind == "real":
@@ -228,7 +229,7 @@ def evaluate_source(src: Source, data_dir: Path, max_windows: int | None = None)
     worst: dict[str, int] = {}
     for c, ref in by_clip:
         for kind in scores:
-            report = pl.score(forecast(c, kind, rng), ref, timeline=False)
+            report = pl.score(rollout_of(c, kind, rng), ref, timeline=False)
             scores[kind].append(report.score)
             if kind == "real" and report.score < 90:
                 term = min(report.data["terms"].items(), key=lambda t: t[1]["factor"])[0]
