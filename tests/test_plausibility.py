@@ -378,3 +378,18 @@ def test_real_contacts_and_floor_set_the_allowances(cmu) -> None:
              for q in np.flatnonzero(stats.pair_allowance)}  # fmt: skip
     assert ("rfemur", "rhand") in pairs and len(pairs) < 20
     assert not any("lowerback" in p or "upperback" in p for p in pairs)
+
+
+def test_h36m_joint_limits_are_not_calibrated_on_retargeted_cmu(data_dir: Path) -> None:
+    """Without H3.6M recordings the h36m reference is CMU motion re-targeted, whose rotations are
+    not H3.6M's: the joint-limit ok stays at its floor and the report says why."""
+    cmu = references.builtin_reference("cmu", data_dir, "test").motions[0]
+    motion = references.resample(references.cmu_as_h36m(cmu), 25.0)
+    window = bench.windows_of([motion], 25.0)[0]
+    report = pl.score(window.rollout(), data_dir=data_dir, timeline=False)
+    assert report.data["terms"]["joint_limits"]["ok"] == pl.TERMS["joint_limits"][3]
+    assert any("re-targeted" in n for n in report.data["notes"])
+    assert (
+        "H3.6M" not in report.data["reference"]["source"]
+        or "no H3.6M" in (report.data["reference"]["source"])
+    )
