@@ -389,7 +389,4 @@ def test_h36m_joint_limits_are_not_calibrated_on_retargeted_cmu(data_dir: Path) 
     report = pl.score(window.rollout(), data_dir=data_dir, timeline=False)
     assert report.data["terms"]["joint_limits"]["ok"] == pl.TERMS["joint_limits"][3]
     assert any("re-targeted" in n for n in report.data["notes"])
-    assert (
-        "H3.6M" not in report.data["reference"]["source"]
-        or "no H3.6M" in (report.data["reference"]["source"])
-    )
+    assert report.data["reference"]["source"].startswith("no H3.6M recordings")
