@@ -28,8 +28,13 @@ three coordinates of the joint's rotation ``R_j`` (relative to its parent's bone
   (``M = C^T L C`` with ``L`` the exp-map local rotation and ``C`` the bone's ASF ``axis``);
   those angles are the AMC ``rx ry rz`` values, so the CMU ASF limits apply directly. Every
   rotation has two Euler triples; a pose is within range when either is.
-* ``rotvec`` (animals, any other skeleton): the rotation-vector components of ``R_j``, i.e. the
-  Lie parameters ``omega_j`` themselves (for 2-DoF bones only ``w_y``, ``w_z``).
+* ``rotvec`` (animals, any other skeleton): the twist of ``R_j`` about the bone and the rotation
+  vector of its swing (for 2-DoF bones, whose twist is 0, the Lie parameters ``w_y``, ``w_z``).
+* ``cone`` (3-DoF joints of other skeletons whose reference is joint tracks): the swing's angle
+  alone, which does not depend on the parent's twist that tracks leave open.
+
+Digits (joints whose bones are all shorter than ``DIGIT_FRACTION`` of the size) get no range,
+nor, with a joint-track reference, joints whose children all sit on them.
 
 Sources: CMU ASF limits (subject 01's ``01.asf`` from VICON BodyBuilder, the same per-bone limits
 dm_control's ``humanoid_CMU.xml`` uses), widened wherever the reference motion (training split)
