@@ -28,16 +28,22 @@ three coordinates of the joint's rotation ``R_j`` (relative to its parent's bone
   (``M = C^T L C`` with ``L`` the exp-map local rotation and ``C`` the bone's ASF ``axis``);
   those angles are the AMC ``rx ry rz`` values, so the CMU ASF limits apply directly. Every
   rotation has two Euler triples; a pose is within range when either is.
-* ``rotvec`` (animals, any other skeleton): the rotation-vector components of ``R_j``, i.e. the
-  Lie parameters ``omega_j`` themselves (for 2-DoF bones only ``w_y``, ``w_z``).
+* ``rotvec`` (animals, any other skeleton): the twist of ``R_j`` about the bone and the rotation
+  vector of its swing (for 2-DoF bones, whose twist is 0, the Lie parameters ``w_y``, ``w_z``).
+* ``cone`` (3-DoF joints of other skeletons whose reference is joint tracks): the swing's angle
+  alone, which does not depend on the parent's twist that tracks leave open.
+
+Digits (joints whose bones are all shorter than ``DIGIT_FRACTION`` of the size) get no range,
+nor, with a joint-track reference, joints whose children all sit on them.
 
 Sources: CMU ASF limits (subject 01's ``01.asf`` from VICON BodyBuilder, the same per-bone limits
 dm_control's ``humanoid_CMU.xml`` uses), widened wherever the reference motion (training split)
 goes beyond them: ``[p0.1 - m, p99.9 + m]`` with margin ``m = max(5 deg, 10 % of the span)``;
-DoFs the ASF locks, and every DoF of other skeletons, take that data interval alone. h36m has no
-recordings here: its limits are CMU's carried through the joint correspondence of
-:mod:`sim.reference` (a merged segment sums its parts' limits), widened by CMU motion re-targeted
-onto h36m.
+DoFs the ASF locks, and every DoF of other skeletons, take that data interval alone. h36m takes
+the data interval of real H3.6M rotations (the per-joint marginal samples of the training
+subjects, :func:`sim.reference.h36m_marginal_rotations`) on the ASF axes turned to the data's
+mean (:func:`marginal_ranges`); without that file, CMU's limits carried through the joint
+correspondence of :mod:`sim.reference`, widened by CMU motion re-targeted onto h36m.
 
 Geometry: human capsule radii from anthropometric girths (ANSUR II, Gordon et al. 2014, male
 means, rounded; see ``HUMAN_RADII_MM``) scaled by the figure's height; a fish body tapering along
@@ -167,6 +173,11 @@ RANGE_MARGIN_DEG = 5.0
 RANGE_MARGIN_FRACTION = 0.10
 RANGE_PERCENTILES = (0.1, 99.9)
 _TINY_BONE = 0.01  # bones shorter than this fraction of the skeleton size get no capsule
+# Digits: a joint whose bones are all shorter than this fraction of the skeleton size (fingers,
+# thumbs, the hand's short bones) gets no range. Its angle is marker noise over a short lever
+# (1 cm over a 4 cm bone is 14 deg): real CMU and BVH thumbs leave any range fitted to other
+# recordings by 5-10 deg, while what they do is hardly visible.
+DIGIT_FRACTION = 0.025
 
 
 # ---------------------------------------------------------------------- ranges
@@ -178,7 +189,7 @@ class JointRange:
 
     joint: str
     index: int
-    kind: str  # "euler_xyz" or "rotvec"
+    kind: str  # "euler_xyz", "rotvec" (twist, swing y, swing z) or "cone" (swing angle in y)
     checked: tuple[bool, bool, bool]
     lower: np.ndarray
     upper: np.ndarray
@@ -196,6 +207,7 @@ class RangeSet:
         self.joints = np.array([r.index for r in items], dtype=int)
         self.names = [r.joint for r in items]
         self.euler = np.array([r.kind == "euler_xyz" for r in items], dtype=bool)
+        self.cone = np.array([r.kind == "cone" for r in items], dtype=bool)
         self.checked = np.array([r.checked for r in items], dtype=bool).reshape(-1, 3)
         self.lower = np.array([r.lower for r in items]).reshape(-1, 3)
         self.upper = np.array([r.upper for r in items]).reshape(-1, 3)
@@ -215,8 +227,14 @@ class RangeSet:
         out = np.stack([e, other], axis=-2)
         if not np.all(self.euler):
             flat = M[..., ~self.euler, :, :]
-            rv = Rotation.from_matrix(flat.reshape(-1, 3, 3)).as_rotvec().reshape(*flat.shape[:-1])
-            out[..., ~self.euler, :, :] = rv[..., None, :]
+            st = _swing_twist(flat.reshape(-1, 3, 3)).reshape(*flat.shape[:-1])
+            out[..., ~self.euler, :, :] = st[..., None, :]
+        if np.any(self.cone):
+            # The swing's angle alone, in y: it does not depend on how the parent is twisted.
+            c = out[..., self.cone, :, :]
+            c[..., 1] = np.linalg.norm(c[..., 1:], axis=-1)
+            c[..., 2] = 0.0
+            out[..., self.cone, :, :] = c
         return out
 
     def _pick(self, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -238,6 +256,20 @@ class RangeSet:
     def best_coordinates(self, R: np.ndarray) -> np.ndarray:
         """``(..., K, 3)``: the coordinate triple each range check uses."""
         return self._pick(R)[0]
+
+
+def _swing_twist(M: np.ndarray) -> np.ndarray:
+    """``(N, 3)``: the twist angle of rotations ``M (N, 3, 3)`` about the bone (x) and the
+    rotation vector ``(0, y, z)`` of the swing that turns the bone, ``M = swing Rx(twist)``.
+    For a twist-free rotation (2-DoF bones) this is its rotation vector; for 3-DoF joints it
+    keeps the swing's range apart from the twist, which references without rotations (joint
+    tracks) do not determine."""
+    q = Rotation.from_matrix(M).as_quat()  # x, y, z, w
+    twist = 2.0 * np.arctan2(q[:, 0], q[:, 3])
+    swing = Rotation.from_matrix(M) * Rotation.from_rotvec(-twist[:, None] * _EX)
+    out = swing.as_rotvec()
+    out[:, 0] = _wrap(twist)
+    return out
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
@@ -315,20 +347,31 @@ def _data_interval(values: np.ndarray) -> tuple[float, float]:
 
 
 def compute_ranges(
-    skeleton: Skeleton, reference_rotations: np.ndarray | None
+    skeleton: Skeleton, reference_rotations: np.ndarray | None, twist_known: bool = True
 ) -> dict[str, JointRange]:
     """Per-DoF ranges of every moving joint (see the module docstring for the rules).
 
     ``reference_rotations``: ``(N, J, 3, 3)`` relative bone-frame rotations of real motion on
     ``skeleton`` (:class:`sim.poses.Pose`), or None (then only cited limits exist: human
-    built-ins keep those, other skeletons get no ranges)."""
+    built-ins keep those, other skeletons get no ranges). ``twist_known``: False where they
+    were fitted to joint tracks, which show no twist: then a 3-DoF joint's twist is not
+    checked."""
     base = references.builtin_name(skeleton)
     human = base in ("cmu", "h36m")
     frames = _human_frames(skeleton, base) if human else {}
     R_all = reference_rotations
+    # Joint tracks determine a joint's rotation only through bones leaving it; a joint whose
+    # children all sit on it (a wrist with the hand joint at zero offset) could have any share
+    # of its subtree's rotation, so a fitted reference says nothing about it.
+    lever = np.zeros(skeleton.num_joints)  # each joint's longest bone
+    for k in range(1, skeleton.num_joints):
+        p = skeleton.parents[k]
+        lever[p] = max(lever[p], float(np.linalg.norm(skeleton.offsets[k])))
+    turns_a_bone = lever > 1e-9 * skeleton.size
+    digit = (lever < DIGIT_FRACTION * skeleton.size) & turns_a_bone
     out: dict[str, JointRange] = {}
     for j, name in enumerate(skeleton.joint_names):
-        if j == 0 or skeleton.dof[j] == 0:
+        if j == 0 or skeleton.dof[j] == 0 or digit[j] or not (twist_known or turns_a_bone[j]):
             continue
         if human and j in frames:
             P, Q, cited = frames[j]
@@ -340,8 +383,10 @@ def compute_ranges(
                 continue
             P = Q = np.eye(3)
             cited = (None, None, None)
-            kind = "rotvec"
-            checked = (skeleton.dof[j] == 3, True, True)
+            # Without twists (a reference fitted to joint tracks), a 3-DoF joint's swing
+            # components depend on its parent's unknown twist: only the swing angle is checked.
+            kind = "cone" if skeleton.dof[j] == 3 and not twist_known else "rotvec"
+            checked = (skeleton.dof[j] == 3 and twist_known, True, kind == "rotvec")
         lower, upper, sources = np.zeros(3), np.zeros(3), ["", "", ""]
         coords = None
         if R_all is not None:
@@ -353,7 +398,11 @@ def compute_ranges(
             coords = RangeSet({name: box}).best_coordinates(R_all[:, j : j + 1])[:, 0]
         for k in range(3):
             if not checked[k]:
-                sources[k] = "not a DoF (twist of a 2-DoF bone is 0)"
+                sources[k] = (
+                    "not a DoF (twist of a 2-DoF bone is 0)" if skeleton.dof[j] == 2
+                    else "not checked: the reference, joint tracks, shows no twist" if k == 0
+                    else "not checked: the swing angle (y) stands for both swing components"
+                )  # fmt: skip
                 continue
             c = cited[k]
             if coords is not None:
@@ -377,6 +426,30 @@ def compute_ranges(
                 src = "the data"
             lower[k], upper[k], sources[k] = lo, hi, src
         out[name] = JointRange(name, j, kind, checked, lower, upper, P, Q, tuple(sources))
+    return out
+
+
+def marginal_ranges(skeleton: Skeleton, rotations: np.ndarray, label: str) -> dict[str, JointRange]:
+    """Ranges of a human built-in's moving joints from real per-joint samples ``rotations``
+    (``(N, J, 3, 3)``; only each joint's own column is used, so marginal samples will do).
+
+    The Euler axes stay the ASF ones of :func:`_human_frames`, turned so that the coordinates'
+    zero is the samples' mean rotation (``P' = P M_mean``): then real motion lies around zero,
+    far from the angle wrap at 180 deg, and each DoF takes the data interval. The cited CMU
+    limits are not used: they hold for CMU's rest pose, not for another skeleton's twists."""
+    out: dict[str, JointRange] = {}
+    for j, (P, Q, _cited_limits) in _human_frames(
+        skeleton, references.builtin_name(skeleton)
+    ).items():
+        name = skeleton.joint_names[j]
+        M = np.swapaxes(P, -1, -2) @ rotations[:, j] @ Q
+        P = P @ Rotation.from_matrix(M).mean().as_matrix()
+        zero = JointRange(name, j, "euler_xyz", (True,) * 3, np.zeros(3), np.zeros(3), P, Q,
+                          ("",) * 3)  # fmt: skip
+        coords = RangeSet({name: zero}).best_coordinates(rotations[:, j : j + 1])[:, 0]
+        bounds = np.array([_data_interval(coords[:, k]) for k in range(3)])
+        out[name] = JointRange(name, j, "euler_xyz", (True,) * 3, bounds[:, 0], bounds[:, 1], P,
+                               Q, (f"{label}: the data interval",) * 3)  # fmt: skip
     return out
 
 
@@ -631,14 +704,15 @@ def build(
     comments. ``ranges`` overrides the computed ranges (used for variants of built-ins, which
     keep the built-in model's ranges)."""
     motions = [reference] if isinstance(reference, Motion) else list(reference or [])
+    motions = [references._on_skeleton(m, skeleton) for m in motions]
     ref_rot = ref_pos = None
     if motions:
-        trajectories = [poses.from_motion(references._on_skeleton(m, skeleton)) for m in motions]
+        trajectories = [poses.from_motion(m) for m in motions]
         ref_rot = np.concatenate([p.rotations for p in trajectories])
         ref_pos = np.concatenate([poses.positions(p) for p in trajectories])
     species = species_for(skeleton, ref_pos)
     if ranges is None:
-        ranges = compute_ranges(skeleton, ref_rot)
+        ranges = compute_ranges(skeleton, ref_rot, all(m.expmap is not None for m in motions))
     draft = _write(skeleton, species, ranges, exclusions=(), reference_label=reference_label)
     exclusions = _overlapping_pairs(draft, skeleton, species)
     return _write(skeleton, species, ranges, exclusions, reference_label=reference_label)
@@ -991,7 +1065,14 @@ def build_builtin(name: str, data_dir: str | Path) -> str:
     sk = skeletons.get(name)
     ref = references.builtin_reference(name, data_dir, "train")
     motions = [references._on_skeleton(m, sk) for m in ref.motions]
-    return build(sk, motions, reference_label=reference_label(ref))
+    label = reference_label(ref)
+    ranges = None
+    marginals = references.h36m_marginal_rotations(data_dir) if name == "h36m" else None
+    if marginals is not None:
+        source = f"H3.6M training subjects' marginals ({len(marginals)} samples a joint)"
+        ranges = marginal_ranges(sk, marginals, source)
+        label += f"; ranges: {source}"
+    return build(sk, motions, reference_label=label, ranges=ranges)
 
 
 def build_models(

@@ -46,6 +46,7 @@ class Reference:
         *,
         loader: Callable[[], tuple[Motion, ...]] | None = None,
         fingerprint: str | None = None,
+        retargeted: bool = False,
     ) -> None:
         if motions is None and loader is None:
             raise ValueError("a Reference needs motions or a loader")
@@ -54,6 +55,9 @@ class Reference:
         self.source = source  # without file paths: it goes into committed model files
         self.location = location  # where it was read from
         self.fingerprint = fingerprint
+        # Motion of another skeleton carried over: its joint rotations are not this skeleton's
+        # own (rest poses differ), so they must not calibrate joint limits.
+        self.retargeted = retargeted
 
     @property
     def motions(self) -> tuple[Motion, ...]:
@@ -74,7 +78,7 @@ class Reference:
         return Reference(
             None, self.source, self.location,
             loader=lambda: tuple(_on_skeleton(m, skeleton) for m in parent.motions),
-            fingerprint=self.fingerprint,
+            fingerprint=self.fingerprint, retargeted=self.retargeted,
         )  # fmt: skip
 
 
@@ -186,6 +190,7 @@ def builtin_reference(name: str, data_dir: str | Path, split: str = "train") -> 
                 str(cmu_root),
                 loader=retarget,
                 fingerprint=fp,
+                retargeted=True,
             )
     raise UserError(f"no {name} {split} recordings found in {data_dir} (see --data-dir)")
 
@@ -372,6 +377,35 @@ def cmu_as_h36m(motion: Motion) -> Motion:
     frames = np.concatenate([root, rh.reshape(T, -1)], axis=1)
     return Motion(h, motion.fps, expmap=frames, source=f"{motion.source} (re-targeted)",
                   name=f"{motion.name}_as_h36m")  # fmt: skip
+
+
+# Per-joint marginal samples of real H3.6M local rotations (training subjects), shipped with the
+# real-data folder: statistics, not motion (each joint's samples come from independent frames).
+H36M_MARGINALS = Path("h36m_marginals") / "h36m_train_marginals.npz"
+
+
+def h36m_marginal_rotations(data_dir: str | Path) -> np.ndarray | None:
+    """``(N, J, 3, 3)`` relative bone-frame rotations (:class:`sim.poses.Pose` convention) of
+    the H3.6M marginal samples in ``data_dir``, or None where the file is absent. Row ``n`` is
+    no pose: only each joint's column is a sample of real H3.6M, so use it joint by joint."""
+    from sim import poses
+
+    path = Path(data_dir) / H36M_MARGINALS
+    if not path.is_file():
+        return None
+    sk = skeletons.get("h36m")
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            samples = np.asarray(f["expmap"], dtype=np.float64)
+    except (OSError, ValueError, KeyError) as exc:
+        raise DataError(f"{path}: not a readable marginals file ({exc})") from None
+    if samples.ndim != 3 or samples.shape[1:] != (sk.num_joints, 3):
+        raise DataError(
+            f"{path}: expmap of shape {samples.shape}, expected (N, {sk.num_joints}, 3)"
+        )
+    frames = np.zeros((len(samples), 3 + 3 * sk.num_joints))
+    frames[:, 3:] = samples.reshape(len(samples), -1)
+    return poses.from_expmap(frames, sk).rotations
 
 
 def neutral_expmap(skeleton: Skeleton) -> np.ndarray:

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from bench import plausibility as bench
+from bench import sources as real_sources
 from forecast import skeleton as skeletons
 from forecast.rollout import Rollout
 from sim import drive, mjcf, poses
@@ -33,16 +34,53 @@ def _private_cache(tmp_path_factory):
         os.environ["HMRSIM_CACHE"] = old
 
 
-@pytest.mark.parametrize("name", ["cmu", "fish", "mouse"])
-def test_held_out_real_motion_scores_high(data_dir: Path, name: str) -> None:
-    result = bench.real_motion(name, data_dir, max_windows=16)
-    assert result["windows"] >= 8
-    assert result["median_score"] >= 90
+@pytest.mark.parametrize("name", ["cmu test", "AMC 01_01", "fish S6", "mouse S2"])
+def test_unseen_real_motion_scores_as_real(data_dir: Path, name: str) -> None:
+    """Real recordings the references were not made of score high, and above frozen and
+    linear-position forecasts of the same observations."""
+    source = next(s for s in real_sources.SOURCES if s.name == name)
+    assert source.section == "unseen"
+    r = real_sources.evaluate_source(source, data_dir, max_windows=8)
+    assert r["windows"] == 8 and r["median"] >= 90
+    assert r["auc"]["frozen"] >= 0.99 and r["auc"]["linear_pos"] >= 0.99
+    if name == "fish S6":  # tracked, noisy: still, 10 % jitter on its future is caught
+        assert r["median_forecast"]["jitter"] < 80
 
 
-def test_h36m_has_no_real_recordings_to_score(data_dir: Path) -> None:
-    result = bench.real_motion("h36m", data_dir)
-    assert result["median_score"] is None and "H3.6M" in result["note"]
+def test_contacts_beyond_their_pair_allowance() -> None:
+    """Per frame, the deepest contact beyond its body pair's allowance, and that pair."""
+    contacts = pl.Contacts(np.array([0, 0, 1, 3]), np.array([5, 7, 5, 7]),
+                           np.array([0.2, 0.5, 0.1, 0.3]))  # fmt: skip
+    depth, pair = contacts.deepest(4, None)
+    np.testing.assert_allclose(depth, [0.5, 0.1, 0.0, 0.3])
+    assert list(pair) == [7, 5, -1, 7]
+    allowance = np.zeros(8)
+    allowance[7] = 0.45  # pair 7 touches this deep in real motion
+    depth, pair = contacts.deepest(4, allowance)
+    np.testing.assert_allclose(depth, [0.2, 0.1, 0.0, 0.0], atol=1e-12)
+    assert list(pair) == [5, 5, -1, -1]
+    assert list(contacts.slice(1, 4).frame) == [0, 2]
+
+
+def test_h36m_ranges_false_alarm_in_the_benchmark(data_dir: Path) -> None:
+    h = bench.h36m_ranges(data_dir)
+    assert h["samples"] == 5000 and h["max_false_alarm"] <= 0.005
+
+
+def test_auc_counts_ties_half() -> None:
+    assert real_sources.auc([100.0, 90.0], [10.0, 90.0]) == pytest.approx(0.875)
+    assert real_sources.auc([50.0], [60.0]) == 0.0
+
+
+def test_amc_motion_lands_on_the_cmu_skeleton(data_dir: Path) -> None:
+    from forecast import datasets
+
+    amc = datasets.load_path(data_dir / "cmu_asfamc" / "01_01.amc")[0]
+    m = real_sources.amc_on_cmu(amc)
+    assert m.skeleton is skeletons.get("cmu") and m.num_frames == amc.num_frames
+    # Root in cmu units: a 1.7 m subject's hips about 0.9-1.0 m up.
+    hips_m = np.median(m.expmap[:, 1]) * mjcf.METERS_PER_UNIT["cmu"]
+    assert 0.7 < hips_m < 1.2
 
 
 @pytest.mark.parametrize("name", sorted(bench.CORRUPTIONS))
@@ -282,3 +320,73 @@ def test_model_context_reads_the_floor_and_feet() -> None:
     assert ctx.ground and len(ctx.feet) == 2
     assert mjcf.custom_text(ctx.model, "species") == "human"
     assert not pl.context(skeletons.get("fish")).ground
+
+
+def _tail_positions(T: int, amplitude: float, rng: np.random.Generator) -> np.ndarray:
+    """A 7-point tail swimming with a travelling wave of ``amplitude`` rad per bone."""
+    J = 7
+    t = np.arange(T) / 50.0
+    bend = amplitude * np.sin(2 * np.pi * 1.5 * t[:, None] - np.arange(J - 1)[None])
+    heading = np.cumsum(bend, axis=1)
+    steps = 10.0 * np.stack(
+        [np.cos(heading), np.sin(heading), 0.01 * rng.normal(size=heading.shape)], -1
+    )
+    return np.concatenate([np.zeros((T, 1, 3)), np.cumsum(steps, axis=1)], axis=1)
+
+
+def test_cli_custom_skeleton_with_a_reference_reports_joint_limits(tmp_path: Path,
+                                                                   capsys) -> None:  # fmt: skip
+    """A skeleton that is no built-in, scored with --reference: its model takes per-DoF ranges
+    from the reference's data, the report says so, and a constant-velocity extrapolation that
+    bends the chain far past anything in the reference is caught by them."""
+    rng = np.random.default_rng(4)
+    pos = _tail_positions(600, 0.3, rng)
+    parents = np.arange(-1, 6)
+    ref = tmp_path / "tail_ref.npz"
+    np.savez(ref, positions=pos, parents=parents, fps=50.0)
+    from forecast import datasets
+
+    motion = datasets.load_path(ref)[0]
+    sk = motion.skeleton
+    free = poses.to_lie(poses.from_motion(motion))  # (T, J, 6)
+    flat = free.reshape(len(free), -1)[:, np.flatnonzero(sk.dof_mask.reshape(-1))]
+    real = Rollout(sk, 50.0, flat[400:450], flat[450:550], "real").save(tmp_path / "real.npz")
+    velocity = flat[449] - flat[448]
+    bent = flat[449] + velocity * np.arange(1, 101)[:, None] * 3.0
+    cv = Rollout(sk, 50.0, flat[400:450], bent, "cv").save(tmp_path / "cv.npz")
+    out = tmp_path / "report.json"
+    assert main(["score", str(real), "--reference", str(ref), "--json", str(out)]) == 0
+    printed = capsys.readouterr().out
+    d = json.loads(out.read_text())
+    assert "joint_limits" in d["terms"] and "data interval of the reference" in printed
+    assert "data interval" in d["assessed"]["joint_limits"]
+    assert d["terms"]["joint_limits"]["factor"] > 0.9
+    assert main(["score", str(cv), "--reference", str(ref), "--json", str(out)]) == 0
+    bad = json.loads(out.read_text())
+    assert bad["terms"]["joint_limits"]["factor"] < 0.5 and bad["score"] < d["score"]
+
+
+def test_real_contacts_and_floor_set_the_allowances(cmu) -> None:
+    """Calibrated on CMU training motion: the pairs real people bring into contact (a hand on
+    the thigh) get an allowance, the others none; the floor estimated from observed frames
+    gets a centimetre-scale one."""
+    sk, stats, _ = cmu
+    ground_mm = stats.ground_allowance * mjcf.METERS_PER_UNIT["cmu"] * 1000
+    assert 5 < ground_mm < 40
+    model = pl.context(sk).model
+    pairs = {tuple(model.body(int(b)).name for b in divmod(int(q), model.nbody))
+             for q in np.flatnonzero(stats.pair_allowance)}  # fmt: skip
+    assert ("rfemur", "rhand") in pairs and len(pairs) < 20
+    assert not any("lowerback" in p or "upperback" in p for p in pairs)
+
+
+def test_h36m_joint_limits_are_not_calibrated_on_retargeted_cmu(data_dir: Path) -> None:
+    """Without H3.6M recordings the h36m reference is CMU motion re-targeted, whose rotations are
+    not H3.6M's: the joint-limit ok stays at its floor and the report says why."""
+    cmu = references.builtin_reference("cmu", data_dir, "test").motions[0]
+    motion = references.resample(references.cmu_as_h36m(cmu), 25.0)
+    window = bench.windows_of([motion], 25.0)[0]
+    report = pl.score(window.rollout(), data_dir=data_dir, timeline=False)
+    assert report.data["terms"]["joint_limits"]["ok"] == pl.TERMS["joint_limits"][3]
+    assert any("re-targeted" in n for n in report.data["notes"])
+    assert report.data["reference"]["source"].startswith("no H3.6M recordings")
