@@ -54,6 +54,7 @@ draft of the model); parent-child pairs are already filtered by MuJoCo.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 import math
@@ -696,13 +697,14 @@ def build(
     *,
     reference_label: str = "",
     ranges: dict[str, JointRange] | None = None,
+    ground: tuple[np.ndarray, float] | None = None,
 ) -> str:
     """The MJCF text of ``skeleton``'s model.
 
     ``reference``: real motion of the skeleton (its ranges come from it, see the module
     docstring, and animals' floor and vertical axis); ``reference_label`` names it in the
-    comments. ``ranges`` overrides the computed ranges (used for variants of built-ins, which
-    keep the built-in model's ranges)."""
+    comments. ``ranges`` and ``ground`` (the vertical axis and the floor's height) override the
+    computed ones: variants of built-ins keep the built-in model's."""
     motions = [reference] if isinstance(reference, Motion) else list(reference or [])
     motions = [references._on_skeleton(m, skeleton) for m in motions]
     ref_rot = ref_pos = None
@@ -711,6 +713,8 @@ def build(
         ref_rot = np.concatenate([p.rotations for p in trajectories])
         ref_pos = np.concatenate([poses.positions(p) for p in trajectories])
     species = species_for(skeleton, ref_pos)
+    if ground is not None:
+        species = dataclasses.replace(species, up=np.asarray(ground[0], float), floor=ground[1])
     if ranges is None:
         ranges = compute_ranges(skeleton, ref_rot, all(m.expmap is not None for m in motions))
     draft = _write(skeleton, species, ranges, exclusions=(), reference_label=reference_label)
@@ -984,7 +988,12 @@ def model_xml(skeleton: Skeleton, reference=None) -> str:
             n: JointRange(r.joint, r.index, r.kind, r.checked, r.lower, r.upper, r.P, r.Q, note)
             for n, r in joint_ranges(skeletons.get(base)).items()
         }
-        xml = build(skeleton, None, ranges=ranges,
+        # The same species with other bone lengths (a recording's own medians, say): the
+        # built-in's vertical axis and floor, which come from real motion, not the rest pose.
+        model = load_model(skeletons.get(base))
+        up, floor = custom_numeric(model, "up"), custom_numeric(model, "floor")
+        ground = None if up is None or floor is None else (up, float(floor[0]))
+        xml = build(skeleton, None, ranges=ranges, ground=ground,
                     reference_label=f"ranges of the built-in {base} model")  # fmt: skip
     else:
         xml = build(skeleton, reference)
