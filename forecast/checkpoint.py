@@ -3,8 +3,9 @@
 ``RUN_DIR/config.json``  training and model configuration, skeleton, normalisation statistics,
                          the input space and dimension, hmrsim's version
 ``RUN_DIR/best.pt``      weights with the lowest validation loss (``best.json``: when, how low)
-``RUN_DIR/last.pt``      weights, optimiser and scheduler state of the last checkpoint
-``RUN_DIR/last.json``    iteration, data-sampler state and best-so-far, for ``--resume``
+``RUN_DIR/last.pt``      weights, optimiser and scheduler state of the last checkpoint, and the
+                         loop's state (iteration, data sampler, best so far) for ``--resume``:
+                         one file, so that one rename replaces all of it
 ``RUN_DIR/log.jsonl``    one JSON object per logged iteration
 
 Weights are plain ``torch.save`` dictionaries of tensors, read back with

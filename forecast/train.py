@@ -25,6 +25,7 @@ from tqdm import tqdm
 from forecast import datasets, models
 from forecast.checkpoint import (
     CheckpointError,
+    RunLock,
     code_version,
     load_tensors,
     read_json,
@@ -33,6 +34,7 @@ from forecast.checkpoint import (
 )
 from forecast.datasets.windows import Normalizer, TrainSampler, split_validation
 from forecast.errors import UserError
+from forecast.fileio import write_atomic
 from forecast.forecaster import model_arrays
 from forecast.losses import LOSSES, MotionLoss, bone_weights, free_joint_index
 
@@ -236,8 +238,12 @@ class Trainer:
         }
 
     def save(self) -> None:
+        """``last.pt``: weights, optimiser, scheduler, random state and the loop's state
+        (iteration, sampler, best so far) in one file, so one rename replaces all of it."""
         self.run_dir.mkdir(parents=True, exist_ok=True)
         write_json(self.run_dir / "config.json", self._config_record())
+        state = {"iteration": self.iteration, "sampler": self.sampler.state_dict(),
+                 "best": self.best}  # fmt: skip
         save_tensors(
             self.run_dir / "last.pt",
             {
@@ -245,29 +251,41 @@ class Trainer:
                 "optimizer": self.optimizer.state_dict(),
                 "scheduler": self.scheduler.state_dict(),
                 "torch_rng": torch.get_rng_state(),
+                "state": json.dumps(state),
             },
-        )
-        write_json(
-            self.run_dir / "last.json",
-            {"iteration": self.iteration, "sampler": self.sampler.state_dict(), "best": self.best},
         )
 
     def resume(self) -> None:
-        last = read_json(self.run_dir / "last.json")
         saved = read_json(self.run_dir / "config.json")
-        if saved["model"]["name"] != self.config.model or saved["dim"] != self.normalizer.used_dim:
+        path = self.run_dir / "last.pt"
+        data = load_tensors(path)
+        try:
+            if (
+                saved["model"]["name"] != self.config.model
+                or saved["dim"] != self.normalizer.used_dim
+            ):
+                raise CheckpointError(
+                    f"{self.run_dir}: holds a {saved['model']['name']} run on {saved['dim']} "
+                    f"inputs, not {self.config.model} on {self.normalizer.used_dim}"
+                )
+            # Runs written before the loop's state moved into last.pt keep it in last.json.
+            state = json.loads(data["state"]) if "state" in data else read_json(
+                self.run_dir / "last.json")  # fmt: skip
+            self.model.load_state_dict(data["model"])
+            self.optimizer.load_state_dict(data["optimizer"])
+            self.scheduler.load_state_dict(data["scheduler"])
+            torch.set_rng_state(data["torch_rng"])
+            self.sampler.load_state_dict(state["sampler"])
+            self.iteration = int(state["iteration"])
+            self.best = {"iteration": int(state["best"]["iteration"]),
+                         "val_loss": float(state["best"]["val_loss"])}  # fmt: skip
+        except CheckpointError:
+            raise
+        except (KeyError, TypeError, ValueError, RuntimeError, IndexError) as exc:
+            reason = " ".join(str(exc).split())[:200] or type(exc).__name__
             raise CheckpointError(
-                f"{self.run_dir}: holds a {saved['model']['name']} run on {saved['dim']} inputs, "
-                f"not {self.config.model} on {self.normalizer.used_dim}"
-            )
-        data = load_tensors(self.run_dir / "last.pt")
-        self.model.load_state_dict(data["model"])
-        self.optimizer.load_state_dict(data["optimizer"])
-        self.scheduler.load_state_dict(data["scheduler"])
-        torch.set_rng_state(data["torch_rng"])
-        self.sampler.load_state_dict(last["sampler"])
-        self.iteration = int(last["iteration"])
-        self.best = last["best"]
+                f"{path}: incomplete or damaged resume state ({reason})"
+            ) from None
 
     # ------------------------------------------------------------------ loop
 
@@ -308,6 +326,7 @@ class Trainer:
         # Written first, so best.pt is usable as soon as it exists.
         write_json(self.run_dir / "config.json", self._config_record())
         log_path = self.run_dir / "log.jsonl"
+        _keep_log_until(log_path, self.iteration)  # what a killed run logged past its checkpoint
         start_iteration, started = self.iteration, time.perf_counter()
         bar = tqdm(
             total=c.iterations, initial=self.iteration, desc=f"train {c.model}",
@@ -356,16 +375,35 @@ def train(settings: dict, run_dir: str | Path, resume: bool = False, progress: b
     run_dir = Path(run_dir)
     if resume:
         saved = read_json(run_dir / "config.json")
-        # The run's own settings win, except the iteration target, which resume may extend.
-        merged = {**saved["train"], **{k: v for k, v in settings.items() if k in ("iterations",)}}
-        config, _ = split_settings(merged)
-        model_settings = saved["model"]["config"]
-    elif (run_dir / "last.json").exists():
+        try:
+            # The run's own settings win, except the iteration target, which resume may extend.
+            extended = {k: v for k, v in settings.items() if k in ("iterations",)}
+            config, _ = split_settings({**saved["train"], **extended})
+            model_settings = dict(saved["model"]["config"])
+        except (KeyError, TypeError, AttributeError) as exc:
+            raise CheckpointError(f"{run_dir / 'config.json'}: incomplete ({exc})") from None
+    elif (run_dir / "last.pt").exists() or (run_dir / "last.json").exists():
         raise UserError(f"{run_dir}: already holds a run; use --resume or another --out")
-    trainer = Trainer(config, model_settings, run_dir)
-    if resume:
-        trainer.resume()
-    return trainer.run(progress=progress)
+    trainer = Trainer(config, model_settings, run_dir)  # checks every setting; writes nothing
+    with RunLock(run_dir):
+        if resume:
+            trainer.resume()
+        return trainer.run(progress=progress)
+
+
+def _keep_log_until(path: Path, iteration: int) -> None:
+    """Drop log records after ``iteration`` (written after the checkpoint a run resumes from),
+    so the log holds each iteration once."""
+    if not path.is_file():
+        return
+    kept = []
+    for line in path.read_text().splitlines():
+        try:
+            if int(json.loads(line)["iteration"]) <= iteration:
+                kept.append(line)
+        except (ValueError, KeyError, TypeError):
+            break  # a torn last line
+    write_atomic(path, "".join(f"{line}\n" for line in kept).encode())
 
 
 def validation_loss(run_dir: str | Path, data_dir: str | None = None, which: str = "best") -> float:

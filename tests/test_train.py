@@ -49,8 +49,9 @@ def test_resume_gives_the_same_weights_as_straight_training(tmp_path, model):
 def test_run_folder_contents_and_forecaster(tmp_path):
     result = train({**TINY, "iterations": 6}, tmp_path / "run", progress=False)
     run = tmp_path / "run"
-    for name in ("config.json", "best.pt", "best.json", "last.pt", "last.json", "log.jsonl"):
+    for name in ("config.json", "best.pt", "best.json", "last.pt", "log.jsonl"):
         assert (run / name).is_file(), name
+    assert not (run / "last.json").exists()  # the loop's state lives in last.pt
     config = json.loads((run / "config.json").read_text())
     assert config["model"]["name"] == "hmr" and config["skeleton"]["name"] == "mouse"
     assert result["best"]["val_loss"] == json.loads((run / "best.json").read_text())["val_loss"]
