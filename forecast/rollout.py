@@ -97,10 +97,9 @@ class Rollout:
     def save(self, path: str | Path) -> Path:
         """Write atomically (a crash never leaves a half-written file)."""
         sk = self.skeleton
-        is_builtin = sk.name in skeletons.BUILTINS and _same(sk, skeletons.get(sk.name))
         arrays = {
             "format_version": np.array(FORMAT_VERSION),
-            "skeleton": np.array(sk.name if is_builtin else json.dumps(sk.to_dict())),
+            "skeleton": np.array(sk.name if sk.is_builtin() else json.dumps(sk.to_dict())),
             "fps": np.array(float(self.fps)),
             "space": np.array(self.space),
             "observed": self.observed,
@@ -114,10 +113,6 @@ class Rollout:
         buffer = io.BytesIO()
         np.savez_compressed(buffer, **arrays)
         return write_atomic(path, buffer.getvalue())
-
-
-def _same(a: Skeleton, b: Skeleton) -> bool:
-    return a.parents == b.parents and a.dof == b.dof and np.array_equal(a.offsets, b.offsets)
 
 
 def resolve_skeleton(value: str) -> Skeleton:

@@ -20,6 +20,7 @@ bone of a position-derived chain (fish, mouse: the twist about the bone cannot b
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -236,6 +237,41 @@ class Skeleton:
             "size": self.size,
             "chains": len(self.chains),
         }
+
+    # ------------------------------------------------------------------ identity
+
+    def same_bones(self, other: Skeleton) -> bool:
+        """The same tree, degrees of freedom and bone offsets (names and frame rate aside)."""
+        return (
+            self.parents == other.parents
+            and self.dof == other.dof
+            and self.offsets.shape == other.offsets.shape
+            and np.array_equal(self.offsets, other.offsets)
+        )
+
+    def variant_of(self) -> str | None:
+        """The built-in skeleton this is a variant of (same name, joints, tree and DoF), if any.
+
+        Bone lengths may differ (the animal loaders rebuild them from the training files'
+        medians, the CMU loader changes the frame rate): models for such variants are built on
+        the fly with exact lengths but share the built-in's species geometry, ranges and
+        calibration."""
+        if self.name not in BUILTINS:
+            return None
+        b = get(self.name)
+        same = self.joint_names == b.joint_names and self.parents == b.parents and self.dof == b.dof
+        return self.name if same else None
+
+    def is_builtin(self) -> bool:
+        """Exactly a built-in skeleton, bone lengths included (the frame rate aside)."""
+        base = self.variant_of()
+        return base is not None and self.same_bones(get(base))
+
+    def fingerprint(self) -> str:
+        """A text that differs between any two skeletons that differ but for the frame rate."""
+        d = self.to_dict()
+        d.pop("fps", None)
+        return json.dumps(d, sort_keys=True)
 
     def to_dict(self) -> dict:
         """Plain data (for checkpoints and rollout files); inverse of :func:`from_dict`."""

@@ -56,7 +56,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import json
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -357,7 +356,7 @@ def compute_ranges(
     built-ins keep those, other skeletons get no ranges). ``twist_known``: False where they
     were fitted to joint tracks, which show no twist: then a 3-DoF joint's twist is not
     checked."""
-    base = references.builtin_name(skeleton)
+    base = skeleton.variant_of()
     human = base in ("cmu", "h36m")
     frames = _human_frames(skeleton, base) if human else {}
     R_all = reference_rotations
@@ -439,9 +438,7 @@ def marginal_ranges(skeleton: Skeleton, rotations: np.ndarray, label: str) -> di
     far from the angle wrap at 180 deg, and each DoF takes the data interval. The cited CMU
     limits are not used: they hold for CMU's rest pose, not for another skeleton's twists."""
     out: dict[str, JointRange] = {}
-    for j, (P, Q, _cited_limits) in _human_frames(
-        skeleton, references.builtin_name(skeleton)
-    ).items():
+    for j, (P, Q, _cited_limits) in _human_frames(skeleton, skeleton.variant_of()).items():
         name = skeleton.joint_names[j]
         M = np.swapaxes(P, -1, -2) @ rotations[:, j] @ Q
         P = P @ Rotation.from_matrix(M).mean().as_matrix()
@@ -573,7 +570,7 @@ def _capsule(j: int, k: int, radius: float, length: float) -> Capsule:
 
 def species_for(skeleton: Skeleton, reference_positions: np.ndarray | None = None) -> Species:
     """Geometry, vertical axis, floor and neutral pose of ``skeleton``'s model."""
-    base = references.builtin_name(skeleton)
+    base = skeleton.variant_of()
     kind = {"cmu": "human", "h36m": "human", "fish": "fish", "mouse": "mouse"}.get(base, "generic")
     neutral = _neutral_lie(skeleton, base)
     neutral_pos = kinematics.lie_to_positions(neutral, skeleton)
@@ -951,18 +948,6 @@ def builtin_xml_path(name: str) -> Traversable:
     return resources.files("models_xml").joinpath(f"{name}.xml")
 
 
-def _fingerprint(skeleton: Skeleton) -> str:
-    d = skeleton.to_dict()
-    d.pop("fps", None)
-    return json.dumps(d, sort_keys=True)
-
-
-def is_builtin(skeleton: Skeleton) -> bool:
-    """Exactly a built-in skeleton (bone lengths included; the frame rate does not matter)."""
-    base = references.builtin_name(skeleton)
-    return base is not None and np.array_equal(skeleton.offsets, skeletons.get(base).offsets)
-
-
 _XML_CACHE: dict[str, str] = {}
 
 
@@ -970,11 +955,11 @@ def model_xml(skeleton: Skeleton, reference=None) -> str:
     """The MJCF text :func:`load_model` compiles: the committed file for a built-in; for a
     variant of a built-in (other bone lengths), one built on the fly with the built-in's ranges;
     for any other skeleton, one built from ``reference`` (no ranges without it)."""
-    key = _fingerprint(skeleton)
+    key = skeleton.fingerprint()
     if reference is None and key in _XML_CACHE:
         return _XML_CACHE[key]
-    base = references.builtin_name(skeleton)
-    if is_builtin(skeleton):
+    base = skeleton.variant_of()
+    if skeleton.is_builtin():
         path = builtin_xml_path(base)
         if not path.is_file():
             raise UserError(
@@ -1012,7 +997,7 @@ def load_model(skeleton: Skeleton, reference=None) -> mujoco.MjModel:
 
     The returned model is shared: copy it (``copy.deepcopy``) before changing its options."""
     xml = model_xml(skeleton, reference)
-    return _load_cached(_fingerprint(skeleton), xml, skeleton.name)
+    return _load_cached(skeleton.fingerprint(), xml, skeleton.name)
 
 
 def custom_numeric(model: mujoco.MjModel, name: str) -> np.ndarray | None:

@@ -100,23 +100,6 @@ def default_data_dir() -> Path | None:
     return Path(value) if value else None
 
 
-def builtin_name(skeleton: Skeleton) -> str | None:
-    """The built-in skeleton ``skeleton`` is a variant of: same name, joints, tree and DoF.
-
-    Bone lengths may differ (the animal loaders rebuild them from the training files' medians,
-    the CMU loader changes the frame rate), so models for such variants are built on the fly
-    with exact lengths but share the built-in's species geometry, ranges and calibration."""
-    if skeleton.name not in skeletons.BUILTINS:
-        return None
-    b = skeletons.get(skeleton.name)
-    same = (
-        skeleton.joint_names == b.joint_names
-        and skeleton.parents == b.parents
-        and skeleton.dof == b.dof
-    )
-    return skeleton.name if same else None
-
-
 def reference_motions(name: str, data_dir: str | Path, split: str = "train") -> list[Motion]:
     """Real motion of built-in skeleton ``name`` found in a data folder, through the project's
     loaders (``forecast.datasets.get(name).sequences(data_dir, split)``); empty if none."""
@@ -226,7 +209,7 @@ def load_reference(path: str | Path, skeleton: Skeleton) -> Reference:
     from forecast import rollout as rollouts
 
     path = Path(path)
-    name = builtin_name(skeleton)
+    name = skeleton.variant_of()
     if path.is_dir() and name is not None and not any(path.glob("*.bvh")):
         return builtin_reference(name, path, "train").on(skeleton)
     if not path.exists():

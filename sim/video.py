@@ -44,7 +44,6 @@ from tqdm import tqdm
 from forecast import cli as limits
 from forecast.errors import UserError
 from forecast.rollout import Rollout
-from forecast.skeleton import Skeleton
 from sim import drive, framing, overlay, poses, shapes
 from sim.offscreen import open_renderer
 from sim.scene import Scene, build
@@ -86,15 +85,6 @@ class _Body:
         return self.title.rgb
 
 
-def _same_skeleton(a: Skeleton, b: Skeleton) -> bool:
-    return (
-        a.parents == b.parents
-        and a.dof == b.dof
-        and a.offsets.shape == b.offsets.shape
-        and np.array_equal(a.offsets, b.offsets)
-    )
-
-
 def _check_rollouts(rollouts: Rollout | Sequence[Rollout]) -> list[Rollout]:
     items = [rollouts] if isinstance(rollouts, Rollout) else list(rollouts)
     if not items:
@@ -102,7 +92,7 @@ def _check_rollouts(rollouts: Rollout | Sequence[Rollout]) -> list[Rollout]:
     for i, r in enumerate(items):
         if not isinstance(r, Rollout):
             raise UserError(f"render: item {i + 1} is a {type(r).__name__}, not a Rollout")
-        if not _same_skeleton(r.skeleton, items[0].skeleton):
+        if not r.skeleton.same_bones(items[0].skeleton):
             raise UserError(
                 f"rollout {i + 1} ({r.method!r}) is on skeleton {r.skeleton.name!r}, rollout 1 "
                 f"({items[0].method!r}) on {items[0].skeleton.name!r}: the rollouts of one video "

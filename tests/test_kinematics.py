@@ -9,6 +9,7 @@ import torch
 
 from forecast import kinematics as K
 from forecast import skeleton as S
+from forecast import skeleton as skeletons
 
 REL = 1e-9
 
@@ -239,3 +240,15 @@ def test_real_cmu_expmap_round_trip(data_dir):
         worst_angle = max(worst_angle, np.abs(R1 - R2).max())
     assert worst_joint <= 1e-6 * float(np.median(sk.lengths[sk.lengths > 0]))
     assert worst_angle <= 1e-9
+
+
+def test_skeleton_identity() -> None:
+    cmu = skeletons.get("cmu")
+    assert cmu.is_builtin() and cmu.variant_of() == "cmu"
+    longer = skeletons.from_dict({**cmu.to_dict(), "offsets": (cmu.offsets * 1.01).tolist()})
+    assert longer.variant_of() == "cmu" and not longer.is_builtin()
+    assert not longer.same_bones(cmu) and longer.fingerprint() != cmu.fingerprint()
+    faster = skeletons.from_dict({**cmu.to_dict(), "fps": 120.0})
+    assert faster.is_builtin() and faster.fingerprint() == cmu.fingerprint()
+    renamed = skeletons.from_dict({**cmu.to_dict(), "name": "subject_11"})
+    assert renamed.variant_of() is None and renamed.same_bones(cmu)

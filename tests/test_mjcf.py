@@ -242,7 +242,7 @@ def test_any_skeleton_gets_a_model_with_ranges_from_its_own_motion(tmp_path: Pat
 def test_variant_of_a_builtin_keeps_its_ranges() -> None:
     fish = skeletons.get("fish")
     variant = skeletons.chain("fish", fish.lengths[1:] * 1.01, units="data", fps=50.0)
-    assert not mjcf.is_builtin(variant)
+    assert not variant.is_builtin()
     a, b = mjcf.joint_ranges(variant), mjcf.joint_ranges(fish)
     assert set(a) == set(b)
     assert all(np.allclose(a[n].upper, b[n].upper) for n in a)

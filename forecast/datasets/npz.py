@@ -93,14 +93,8 @@ def _joint_names(data: dict, where: str) -> list[str] | None:
 
 
 def _skeleton_value(sk: Skeleton) -> str:
-    if sk.name in skeletons.BUILTINS:
-        ref = skeletons.get(sk.name)
-        same = (
-            ref.parents == sk.parents and ref.dof == sk.dof
-            and np.array_equal(ref.offsets, sk.offsets) and ref.fps == sk.fps
-        )  # fmt: skip
-        if same:
-            return sk.name
+    if sk.is_builtin() and sk.fps == skeletons.get(sk.name).fps:
+        return sk.name
     return json.dumps(sk.to_dict())
 
 

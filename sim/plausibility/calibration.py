@@ -19,7 +19,7 @@ from forecast.errors import UserError
 from forecast.motion import Motion
 from forecast.rollout import write_atomic
 from forecast.skeleton import Skeleton
-from sim import drive, mjcf
+from sim import drive
 from sim import reference as references
 from sim.plausibility.context import Context, _reference_material, context
 from sim.plausibility.definitions import (
@@ -114,7 +114,7 @@ def _cache_dir() -> Path:
 
 def _reference_key(ctx: Context, ref: references.Reference, fps: float) -> str:
     """Definitions version, model, skeleton, frame rate and the reference's files."""
-    text = json.dumps([DEFINITIONS_VERSION, ctx.xml_hash, mjcf._fingerprint(ctx.skeleton),
+    text = json.dumps([DEFINITIONS_VERSION, ctx.xml_hash, ctx.skeleton.fingerprint(),
                        round(fps, 6), ref.source, _reference_material(ref)])  # fmt: skip
     return hashlib.sha1(text.encode()).hexdigest()[:20]
 
@@ -269,7 +269,7 @@ def resolve_reference(
     training split of its dataset in ``data_dir`` (or ``$HMRSIM_DATA``)."""
     if reference is not None:
         return references.load_reference(reference, skeleton)
-    base = references.builtin_name(skeleton)
+    base = skeleton.variant_of()
     data_dir = data_dir or references.default_data_dir()
     if base is None:
         raise UserError(
@@ -299,7 +299,7 @@ def _shipped_path(name: str, fps: float):
 
 def shipped_stats(skeleton: Skeleton, fps: float) -> ReferenceStats | None:
     """The shipped statistics for a built-in skeleton at ``fps``, if there are any."""
-    base = references.builtin_name(skeleton)
+    base = skeleton.variant_of()
     if base is None:
         return None
     path = _shipped_path(base, fps)

@@ -50,7 +50,7 @@ def _own_reference(
 ) -> references.Reference | None:
     """The reference a model is built from: only for a skeleton that is no built-in (nor a
     variant of one), whose ranges can come from nothing else."""
-    if reference is None or references.builtin_name(skeleton) is not None:
+    if reference is None or skeleton.variant_of() is not None:
         return None
     return reference
 
@@ -60,7 +60,7 @@ def context(skeleton: Skeleton, reference: references.Reference | None = None) -
     model built from ``reference`` (per-DoF ranges from its data interval, see
     :mod:`sim.mjcf`); without one it has no ranges."""
     own = _own_reference(skeleton, reference)
-    key = mjcf._fingerprint(skeleton) + (f"|{_reference_material(own)}" if own else "")
+    key = skeleton.fingerprint() + (f"|{_reference_material(own)}" if own else "")
     if key in _CONTEXTS:
         return _CONTEXTS[key]
     motions = [references._on_skeleton(m, skeleton) for m in own.motions] if own else None
@@ -78,7 +78,7 @@ def context(skeleton: Skeleton, reference: references.Reference | None = None) -
     feet_text = mjcf.custom_text(model, "feet") or ""
     feet = np.array([skeleton.joint_index(n) for n in feet_text.split()], dtype=int)
     ranges = mjcf.RangeSet(mjcf.ranges_from_model(model, skeleton))
-    base = references.builtin_name(skeleton)
+    base = skeleton.variant_of()
     if not len(ranges):
         ranges_source = "none (no reference motion of this skeleton)"
     elif own is not None:
