@@ -4,8 +4,8 @@ torch's own default is one thread per core. That suits large batched products, b
 forecast is a chain of small matrix products, one per frame, where a second thread only adds a
 hand-over per product and, when another process holds the other core, waits for it: a 50 s HMR
 forecast took 0.6 s on one thread and 5.4 s on torch's default two on a shared 2-core machine.
-The defaults below are the measured best per workload (``hmrsim bench threads``, the table in
-``docs/choices.md``); every command takes ``--threads`` and the Python API ``threads=``.
+The defaults below are the measured best per workload (``hmrsim bench threads``; README); every
+command takes ``--threads`` and the Python API ``threads=``.
 """
 
 from __future__ import annotations
@@ -25,10 +25,13 @@ DEFAULTS: dict[str, int | None] = {
     "forecast": 1,  # batch-1 recurrent inference (predict, the API, demo, render's forecasts)
     "score": 1,  # MuJoCo and small numpy arrays; torch only in the kinematics (one thread anyway)
     "render": 1,  # driving the model; Mesa's rasterizer has its own threads (LP_NUM_THREADS)
-    "evaluate": 1,  # batched test windows: a few hundred frames at once are still small products
-    # Batches of 16 windows: on an idle machine two threads trained 1.8x faster than one; on a
-    # shared one, seven times slower (`--set threads=1` there). torch's own default.
-    "train": None,
+    # Every test window of a protocol in one batch: products large enough to share (two threads
+    # 1.6x faster than one at a load average of 1.6; on a machine whose cores are all busy one
+    # thread is faster, so pass --threads 1 there).
+    "evaluate": None,
+    # Batches of 16 windows, forward and backward: one thread trained the shipped CMU HMR size
+    # 6.5x faster than two at a load average of 1.6 to 3.5.
+    "train": 1,
 }
 
 

@@ -23,6 +23,7 @@ import torch
 from tqdm import tqdm
 
 from forecast import datasets, models
+from forecast import threads as torch_threads
 from forecast.checkpoint import (
     CheckpointError,
     RunLock,
@@ -62,7 +63,7 @@ class TrainConfig:
     val_every: int = 250
     val_windows: int = 64
     checkpoint_every: int = 1000
-    threads: int = 0  # 0: torch's own, one per core (forecast.threads)
+    threads: int = 0  # 0: the measured default for training (forecast.threads)
 
     def __post_init__(self) -> None:
         at_least_one = ("iterations", "batch_size", "lr_decay_every", "observed", "horizon",
@@ -81,7 +82,7 @@ class TrainConfig:
         if not self.position_weight >= 0:
             raise UserError(f"setting position_weight={self.position_weight}: must be >= 0")
         if self.threads < 0:
-            raise UserError(f"setting threads={self.threads}: must be >= 0 (0: torch's default)")
+            raise UserError(f"setting threads={self.threads}: must be >= 0 (0: the default)")
 
 
 TRAIN_KEYS = {f.name for f in dataclasses.fields(TrainConfig)}
@@ -320,8 +321,7 @@ class Trainer:
 
     def run(self, progress: bool = True) -> dict:
         c = self.config
-        if c.threads:
-            torch.set_num_threads(c.threads)
+        torch_threads.set_for_process(c.threads or None, "train")
         self.run_dir.mkdir(parents=True, exist_ok=True)
         # Written first, so best.pt is usable as soon as it exists.
         write_json(self.run_dir / "config.json", self._config_record())

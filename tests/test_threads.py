@@ -13,10 +13,10 @@ from forecast.forecaster import Forecaster
 from sim.cli import main
 
 
-def test_defaults_are_one_thread_except_training() -> None:
-    for workload in ("forecast", "score", "render", "evaluate"):
+def test_defaults_are_one_thread_except_batched_evaluation() -> None:
+    for workload in ("forecast", "score", "render", "train"):
         assert threads.default(workload) == 1
-    assert threads.default("train") == threads.CORES
+    assert threads.default("evaluate") == threads.CORES
     with pytest.raises(ValueError, match="unknown workload"):
         threads.default("nope")
 
