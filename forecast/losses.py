@@ -2,8 +2,11 @@
 
 Eq. (3) weights the error of bone ``i`` of a chain of ``m`` joints by ``(m - i) l_i``: its length
 times the number of joints its rotation moves. On a tree the same lever-arm reading gives the
-weight of joint ``j``'s parameters as ``w_j = sum over children c of l_c * (1 + descendants(c))``:
-each child bone's length times the joints hanging from it. On a chain this is exactly eq. (3).
+weight of joint ``j``'s parameters as ``w_j = sum over c of l_c * (1 + descendants(c))`` over the
+bones ``c`` that ``j``'s rotation moves: its children's bones, except that a zero-length bone
+(CMU's hip and clavicle joints, the h36m root's 0.1 mm spine offset) has no lever arm of its own
+and passes the rotation on to the bones below it, so the nearest positive-length descendants
+count instead. On a chain this is exactly eq. (3).
 
 The losses compare normalised free parameters (what the models output). Grouping the normalised
 numbers by joint keeps eq. (3)'s per-joint L2 norm; normalising first keeps the root's position (in
@@ -25,13 +28,33 @@ from forecast.skeleton import Skeleton
 LOSSES = ("chain", "l2")
 
 
+# A bone shorter than this fraction of the skeleton's size is a placeholder offset, not a lever.
+ZERO_LENGTH = 1e-3
+
+
+def moved_bones(skeleton: Skeleton, joint: int) -> list[int]:
+    """The positive-length bones (named by their end joint) that ``joint``'s rotation moves
+    directly: its children, looking through zero-length bones to the bones below them."""
+    short = ZERO_LENGTH * skeleton.size
+    out, stack = [], list(skeleton.children[joint])
+    while stack:
+        c = stack.pop()
+        if skeleton.lengths[c] > short:
+            out.append(c)
+        else:
+            stack.extend(skeleton.children[c])
+    return sorted(out)
+
+
 def bone_weights(skeleton: Skeleton) -> np.ndarray:
-    """``(J,)`` eq. (3) weights on a tree: ``sum_c l_c (1 + descendants(c))`` over children."""
-    w = np.zeros(skeleton.num_joints)
-    for j in range(1, skeleton.num_joints):
-        p = skeleton.parents[j]
-        w[p] += skeleton.lengths[j] * (1 + skeleton.descendants[j])
-    return w
+    """``(J,)`` eq. (3) weights on a tree: ``sum_c l_c (1 + descendants(c))`` over the bones
+    ``c`` that joint ``j`` moves (:func:`moved_bones`)."""
+    lengths, below = skeleton.lengths, skeleton.descendants
+    return np.array(
+        [sum(lengths[c] * (1 + below[c]) for c in moved_bones(skeleton, j))
+         for j in range(skeleton.num_joints)],
+        dtype=np.float64,
+    )  # fmt: skip
 
 
 def free_joint_index(skeleton: Skeleton) -> np.ndarray:
@@ -74,17 +97,22 @@ class MotionLoss(nn.Module):
             self.register_buffer("group", torch.as_tensor(group, dtype=torch.long))
             self.register_buffer("weights", torch.as_tensor(w / w.sum(), dtype=torch.float32))
 
-    def forward(self, pred: Tensor, target: Tensor) -> Tensor:
+    def per_window(self, pred: Tensor, target: Tensor) -> Tensor:
+        """``(B,)``: the loss of each window (its mean over windows is :meth:`forward`)."""
         diff = pred - target
         if self.kind == "l2":
-            loss = diff.square().mean()
+            loss = diff.square().flatten(1).mean(-1)
         else:
             sq = diff.new_zeros(*diff.shape[:-1], len(self.weights))
             sq = sq.index_add(-1, self.group, diff.square())
             # The epsilon keeps the gradient of the norm finite when a joint is exactly right.
             norms = torch.sqrt(sq + 1e-12)
-            loss = (norms * self.weights.to(diff.dtype)).sum(-1).mean()
+            loss = (norms * self.weights.to(diff.dtype)).sum(-1).flatten(1).mean(-1)
         if self.position_weight:
             gap = self.to_positions(pred) - self.to_positions(target)
-            loss = loss + self.position_weight * torch.linalg.vector_norm(gap, dim=-1).mean()
+            distance = torch.linalg.vector_norm(gap, dim=-1).flatten(1).mean(-1)
+            loss = loss + self.position_weight * distance
         return loss
+
+    def forward(self, pred: Tensor, target: Tensor) -> Tensor:
+        return self.per_window(pred, target).mean()

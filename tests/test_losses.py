@@ -78,3 +78,43 @@ def test_bad_loss_settings():
         MotionLoss("l3")
     with pytest.raises(UserError, match="forward kinematics"):
         MotionLoss("l2", position_weight=1.0)
+
+
+def test_zero_length_bones_pass_their_weight_to_the_bones_below():
+    # root -> a (zero length) -> b (len 2) -> c (len 3); root -> d (len 1)
+    sk = S.Skeleton(
+        "z", ("r", "a", "b", "c", "d"), (-1, 0, 1, 2, 0),
+        np.array([[0, 0, 0], [0, 0, 0], [2, 0, 0], [3, 0, 0], [0, 1, 0]], float),
+        (6, 3, 3, 0, 0),
+    )  # fmt: skip
+    assert np.allclose(bone_weights(sk), [2 * 2 + 1 * 1, 2 * 2, 3 * 1, 0, 0])
+
+
+@pytest.mark.parametrize("name", ["cmu", "h36m"])
+def test_human_root_outweighs_every_limb_joint(name):
+    sk = S.get(name)
+    w = bone_weights(sk)
+    moving = [j for j in range(sk.num_joints) if sk.dof[j] > 0]
+    hips = [sk.joint_index(n) for n in sk.joint_names if "femur" in n or n.endswith("UpLeg")]
+    assert hips and all(w[0] > w[h] for h in hips)
+    assert w[0] == max(w[j] for j in moving)
+    # Every joint with a positive-length bone below it (through zero-length ones) has weight.
+    short = 1e-3 * sk.size
+    for j in moving:
+        below, stack = False, list(sk.children[j])
+        while stack:
+            c = stack.pop()
+            below |= sk.lengths[c] > short
+            stack.extend(sk.children[c])
+        assert (w[j] > 0) == below, sk.joint_names[j]
+
+
+def test_cmu_thorax_and_wrists_weigh_what_hangs_from_them():
+    sk = S.get("cmu")
+    w = bone_weights(sk)
+    index = sk.joint_index
+    for name in ("thorax", "lwrist", "rwrist"):
+        assert max(sk.lengths[c] for c in sk.children[index(name)]) < 1e-6  # zero-length bones
+    # The thorax moves the neck and both arms, a wrist its hand: more than the next joint down.
+    assert w[index("thorax")] > max(w[index("lhumerus")], w[index("rhumerus")])
+    assert w[index("lwrist")] > w[index("lhand")] and w[index("rwrist")] > w[index("rhand")]
