@@ -22,6 +22,7 @@ from forecast.datasets.windows import Normalizer
 from forecast.errors import UserError
 from forecast.motion import Motion
 from forecast.rollout import Rollout
+from forecast.rootframe import ROOT, ball_joint_columns, from_root_frame, to_root_frame
 from forecast.shipped import checkpoint_names, checkpoint_path
 from forecast.skeleton import Skeleton
 
@@ -56,6 +57,7 @@ class Forecaster:
         method: str,
         observed: int = 50,
         source: str = "",
+        relative_root: bool = False,
     ) -> None:
         self.model = model.eval()
         self.skeleton = skeleton
@@ -65,6 +67,9 @@ class Forecaster:
         self.method = method
         self.observed = int(observed)
         self.source = source
+        # The model sees the root relative to the last observed frame (forecast.rootframe).
+        self.relative_root = bool(relative_root) and self.space == "lie"
+        self.ball_joints = ball_joint_columns(skeleton)
 
     @property
     def raw_dim(self) -> int:
@@ -102,6 +107,7 @@ class Forecaster:
         return cls(
             model, skeleton, normalizer, fps=skeleton.fps, method=name,
             observed=int(train.get("observed", 50)), source=str(run_dir),
+            relative_root=train.get("root", "absolute") == "relative",
         )  # fmt: skip
 
     # ------------------------------------------------------------------ use
@@ -123,11 +129,14 @@ class Forecaster:
         if int(horizon) < 1:
             raise UserError(f"{self.method}: horizon must be at least one frame")
         x = x[:, -self.observed :]
-        norm = self.normalizer.normalize(x) if self.normalizer is not None else x
+        seen = to_root_frame(x, -1, self.ball_joints) if self.relative_root else x
+        norm = self.normalizer.normalize(seen) if self.normalizer is not None else seen
         with torch.inference_mode():
             out = self.model(torch.as_tensor(norm, dtype=torch.float32), int(horizon))
         out = out.double().numpy()
         pred = self.normalizer.denormalize(out) if self.normalizer is not None else out
+        if self.relative_root:
+            pred = from_root_frame(pred, x[:, -1, ROOT], self.ball_joints)
         return pred[0] if single else pred
 
     def predict(

@@ -251,17 +251,61 @@ def _kabsch(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return (V * D[..., None, :]) @ U.transpose(-1, -2)
 
 
+def _upright_frame_torch(v: torch.Tensor, up: torch.Tensor) -> torch.Tensor:
+    """Columns ``v``, ``w``, ``v x w`` with ``w`` the unit vector along ``up x v``: the frame
+    of unit vectors ``v`` with no roll about them relative to ``up``."""
+    w = torch.linalg.cross(up.expand_as(v), v)
+    w = w / torch.linalg.vector_norm(w, dim=-1, keepdim=True).clamp_min(1e-12)
+    return torch.stack([v, w, torch.linalg.cross(v, w)], dim=-1)
+
+
+def _upright_rotation_torch(a: torch.Tensor, b: torch.Tensor, up: torch.Tensor) -> torch.Tensor:
+    """The rotation taking unit vector ``a`` onto unit vectors ``b`` (``(..., 3)``) and the
+    world's z axis, as seen across ``a``, onto ``up`` as seen across ``b`` (yaw and pitch about
+    ``up``, no roll)."""
+    z = torch.zeros_like(up)
+    z[2] = 1.0
+    rest = _upright_frame_torch(a.expand_as(b), z)
+    return _upright_frame_torch(b, up) @ rest.transpose(-1, -2)
+
+
+def floor_normal(positions: np.ndarray, skeleton: Skeleton) -> np.ndarray | None:
+    """The unit normal (towards +z) of the plane the root's bone keeps closest to over a
+    sequence ``(T, J, 3)``, for a root whose frame one bone sets; ``None`` otherwise. A camera
+    tilted against the floor tilts that plane: measured over a whole recording, it gives the
+    root's roll the floor as its reference whatever the camera's pose."""
+    how, kids, _ = _frame_plan(skeleton)[0]
+    x = np.asarray(positions, dtype=np.float64)
+    if how != "minimal" or x.ndim != 3 or len(x) < 3:
+        return None
+    d = x[:, kids[0]] - x[:, 0]
+    d = d / np.maximum(np.linalg.norm(d, axis=-1, keepdims=True), 1e-300)
+    normal = np.linalg.svd(d, full_matrices=False)[2][-1]
+    return normal if normal[2] >= 0 else -normal
+
+
 @numpy_api
-def positions_to_lie(positions: Array, skeleton: Skeleton) -> Array:
+def positions_to_lie(positions: Array, skeleton: Skeleton, up: np.ndarray | None = None) -> Array:
     """Full Lie form ``(..., J, 6)`` from joint positions ``(..., J, 3)``.
 
     Exact inverse of :func:`lie_to_positions` for positions that fit the skeleton (twists that
-    positions cannot show are set to their rest value); bone lengths are the skeleton's."""
+    positions cannot show are set to their rest value); bone lengths are the skeleton's.
+
+    A root whose frame one bone sets (the fish and mouse chains) cannot show its roll about
+    that bone either. The least rotation from the rest direction would leave the roll at rest,
+    but that rotation flips by up to pi in one frame whenever the bone passes the direction
+    opposite its rest one (every time an animal's heading passes pi), turning every bone's
+    parameters with it. Its roll is instead held level with the world's z axis (yaw and pitch
+    from the rest direction, no roll), which is continuous unless the bone points along z: the
+    tracks' cameras look along z at animals moving across the image (the mouse's first bone
+    comes within 23 deg of it when rearing, the fish's within 57 deg). ``up`` (e.g.
+    :func:`floor_normal`) replaces the z axis as the reference of the roll."""
     x = positions
     _check(x, (skeleton.num_joints, 3), "joint positions", skeleton)
     bone_t = _const(skeleton, "bone_t", x)
     rest = _const(skeleton, "rest_rotation", x)
     world = torch.eye(3, dtype=x.dtype).expand(*x.shape[:-2], 3, 3)
+    upward = torch.as_tensor(np.asarray(up if up is not None else (0.0, 0.0, 1.0)), dtype=x.dtype)
     frames: list[torch.Tensor] = []
     relative: list[torch.Tensor] = []
     for j, (how, kids, vectors) in enumerate(_frame_plan(skeleton)):
@@ -276,6 +320,8 @@ def positions_to_lie(positions: Array, skeleton: Skeleton) -> Array:
             a = a / torch.linalg.vector_norm(a, dim=-1, keepdim=True)
             if how == "kabsch":
                 R = _kabsch(a, d)
+            elif j == 0:
+                R = _upright_rotation_torch(rest[j] @ a[0], d[..., 0, :], upward) @ rest[j]
             else:
                 u = rest[j] @ a[0]
                 R = _minimal_rotation_torch(u, d[..., 0, :]) @ rest[j]

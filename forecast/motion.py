@@ -67,10 +67,12 @@ class Motion:
 
     @cached_property
     def lie(self) -> np.ndarray:
-        """Full Lie form ``(T, J, 6)``."""
+        """Full Lie form ``(T, J, 6)``; from positions, a chain's root rolls level with the
+        recording's floor (:func:`~forecast.kinematics.floor_normal`)."""
         if self.expmap is not None:
             return kinematics.expmap_to_lie(self.expmap, self.skeleton)
-        return kinematics.positions_to_lie(self.positions, self.skeleton)
+        up = kinematics.floor_normal(self.positions, self.skeleton)
+        return kinematics.positions_to_lie(self.positions, self.skeleton, up)
 
     @cached_property
     def free(self) -> np.ndarray:
