@@ -2,9 +2,19 @@
 
 Paper defaults (section 4 of DESIGN.md): Adam, learning rate 1e-3 decayed x0.9 every 10k
 iterations, batch 16, gradient-norm clip 5, 50 observed -> 10 predicted frames, the chain loss.
-Validation windows come from a held-out part of the training split, never from the test split; the
-weights with the lowest validation loss are kept as ``best.pt``. Seeded and deterministic on CPU:
-``N`` iterations, ``--resume``, then ``N`` more give the same weights as ``2 N`` straight.
+
+Validation windows come from held-out training sequences drawn like the test set
+(``val_by``, default per dataset: a whole subject for fish, mouse and H3.6M, one file per action
+for CMU; see :func:`~forecast.datasets.windows.split_validation`), never from the test split:
+``val_windows`` (256) seeded windows, the same number from each held-out sequence. The validation
+loss is logged with its standard error over those windows and beside zero-velocity's, whose loss
+on training windows is logged too: their ratio says whether the held-out windows are as hard as
+the training ones. The weights with the lowest validation loss are kept as ``best.pt``.
+
+Lie-space models see each window with the root relative to its last observed frame
+(:mod:`forecast.rootframe`, ``root=relative``): no wrap of the heading at pi, and no global
+position or heading to predict. Seeded and deterministic on CPU: ``N`` iterations, ``--resume``,
+then ``N`` more give the same weights as ``2 N`` straight.
 """
 
 from __future__ import annotations
@@ -30,13 +40,27 @@ from forecast.checkpoint import (
     save_tensors,
     write_json,
 )
-from forecast.datasets.windows import Normalizer, TrainSampler, split_validation
+from forecast.datasets.windows import (
+    SAMPLERS,
+    VALIDATION_SPLITS,
+    Normalizer,
+    TrainSampler,
+    split_validation,
+    validation_starts,
+)
 from forecast.errors import UserError
 from forecast.forecaster import model_arrays
 from forecast.losses import LOSSES, MotionLoss, bone_weights, free_joint_index
+from forecast.motion import Motion
+from forecast.rootframe import ball_joint_columns, to_root_frame
 
 # Hidden sizes of the paper for HMR, per species.
 HMR_HIDDEN = {"fish": 800, "mouse": 100}
+ROOT_FRAMES = ("relative", "absolute")
+# Training windows on which zero-velocity's reference loss is measured (seeded, fixed).
+REFERENCE_WINDOWS = 1024
+# Normalisation statistics come from training windows starting every this many frames.
+NORMALIZER_STRIDE = 5
 
 
 @dataclass
@@ -55,9 +79,12 @@ class TrainConfig:
     loss: str = "chain"
     position_weight: float = 0.0
     seed: int = 0
-    val_fraction: float = 0.1
+    sample_by: str = ""  # "": the dataset's default (Dataset.sample_by)
+    val_by: str = ""  # "": the dataset's default (Dataset.validation_by)
+    val_fraction: float = 0.1  # for val_by=tail only
     val_every: int = 250
-    val_windows: int = 64
+    val_windows: int = 256
+    root: str = "relative"
     checkpoint_every: int = 1000
     threads: int = 0  # 0: leave torch's default
 
@@ -77,6 +104,16 @@ class TrainConfig:
             raise UserError(f"setting position_weight={self.position_weight}: must be >= 0")
         if self.threads < 0:
             raise UserError(f"setting threads={self.threads}: must be >= 0 (0: torch's default)")
+        if self.val_by and self.val_by not in VALIDATION_SPLITS:
+            raise UserError(
+                f"setting val_by={self.val_by}: choose one of {', '.join(VALIDATION_SPLITS)}"
+            )
+        if self.sample_by and self.sample_by not in SAMPLERS:
+            raise UserError(
+                f"setting sample_by={self.sample_by}: choose one of {', '.join(SAMPLERS)}"
+            )
+        if self.root not in ROOT_FRAMES:
+            raise UserError(f"setting root={self.root}: choose one of {', '.join(ROOT_FRAMES)}")
 
 
 TRAIN_KEYS = {f.name for f in dataclasses.fields(TrainConfig)}
@@ -158,10 +195,21 @@ class Trainer:
         if config.model == "hmr" and "hidden" not in model_settings:
             model_settings = {**model_settings, "hidden": HMR_HIDDEN.get(self.skeleton.name, 300)}
         self.space = model_cls.space
+        self.relative_root = self.space == "lie" and config.root == "relative"
+        self.ball_joints = ball_joint_columns(self.skeleton)
         arrays = [model_arrays(m, self.space) for m in motions]
         window = config.observed + config.horizon
-        train_arrays, val_arrays = split_validation(arrays, config.val_fraction, min_length=window)
-        self.normalizer = Normalizer.fit(train_arrays)
+        self.val_by = config.val_by or dataset.validation_by
+        labels = [validation_label(m, self.val_by) for m in motions]
+        train_arrays, val_arrays = split_validation(
+            arrays, config.val_fraction, min_length=window, by=self.val_by, labels=labels
+        )
+        held = [m.name for m, a in zip(motions, arrays, strict=True)
+                if any(a is v for v in val_arrays)]  # fmt: skip
+        self.normalizer = Normalizer.fit(
+            [self._model_frames(w).reshape(-1, w.shape[-1])
+             for w in strided_windows(train_arrays, window)]
+        )  # fmt: skip
         dim = self.normalizer.used_dim
         torch.manual_seed(config.seed)
         try:
@@ -169,11 +217,18 @@ class Trainer:
         except (TypeError, ValueError) as exc:
             raise UserError(str(exc)) from None
         self.model_settings = dataclasses.asdict(self.model.config)
-        self.sampler = TrainSampler(
-            [self.normalizer.normalize(a) for a in train_arrays], window, seed=config.seed
-        )
+        self.sample_by = config.sample_by or dataset.sample_by
+        self.sampler = TrainSampler(train_arrays, window, seed=config.seed, by=self.sample_by)
         self.val_batch = self._validation_batch(val_arrays, window)
         self.loss = self._make_loss()
+        reference = TrainSampler(train_arrays, window, seed=config.seed + 2, by=self.sample_by)
+        self.reference_batch = self._batch(reference.sample(REFERENCE_WINDOWS))
+        self.validation_info = {
+            "by": self.val_by,
+            "held_out": held,
+            "windows": len(self.val_batch),
+            **self.zero_velocity_losses(),
+        }
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.lr)
         self.scheduler = torch.optim.lr_scheduler.StepLR(
             self.optimizer, step_size=config.lr_decay_every, gamma=config.lr_decay
@@ -191,21 +246,51 @@ class Trainer:
         joint = free_joint_index(self.skeleton)[self.normalizer.used]
         return MotionLoss("chain", joint, bone_weights(self.skeleton))
 
+    def _model_frames(self, windows: np.ndarray) -> np.ndarray:
+        """Raw ``(..., window, D)`` windows as the model sees them, before normalisation."""
+        if self.relative_root:
+            return to_root_frame(windows, self.config.observed - 1, self.ball_joints)
+        return windows
+
+    def _batch(self, windows: np.ndarray) -> torch.Tensor:
+        frames = self.normalizer.normalize(self._model_frames(windows))
+        return torch.as_tensor(frames, dtype=torch.float32)
+
     def _validation_batch(self, arrays: list[np.ndarray], window: int) -> torch.Tensor:
-        """Fixed validation windows, evenly spaced over the held-out frames (seeded, reused)."""
-        rng = np.random.default_rng(self.config.seed + 1)
-        starts = [(i, s) for i, a in enumerate(arrays) for s in range(0, len(a) - window + 1)]
-        if not starts:
+        """Fixed validation windows from the held-out sequences (seeded, reused)."""
+        if not any(len(a) >= window for a in arrays):
             raise UserError(
-                f"dataset {self.config.dataset!r}: held-out training frames too short for "
-                f"{window}-frame validation windows (lower val_fraction or the window)"
+                f"dataset {self.config.dataset!r}: no held-out sequence (val_by={self.val_by}) "
+                f"holds a {window}-frame validation window"
             )
-        pick = rng.choice(
-            len(starts), size=min(self.config.val_windows, len(starts)), replace=False
-        )
-        chosen = [starts[k] for k in sorted(pick)]
-        batch = [self.normalizer.normalize(arrays[i][s : s + window]) for i, s in chosen]
-        return torch.as_tensor(np.stack(batch), dtype=torch.float32)
+        lengths = [len(a) for a in arrays]
+        chosen = validation_starts(lengths, window, self.config.val_windows, self.config.seed + 1)
+        return self._batch(np.stack([arrays[i][s : s + window] for i, s in chosen]))
+
+    def _losses(self, batch: torch.Tensor, zero_velocity: bool = False) -> torch.Tensor:
+        """``(B,)`` loss of each window of ``batch``: the model's, or zero-velocity's."""
+        split = self.config.observed
+        obs, fut = batch[:, :split], batch[:, split:]
+        if zero_velocity:
+            pred = obs[:, -1:].expand_as(fut)
+        else:
+            self.model.eval()
+            with torch.no_grad():
+                pred = self.model(obs, fut.shape[1])
+            self.model.train()
+        with torch.no_grad():
+            return self.loss.per_window(pred, fut).double()
+
+    def zero_velocity_losses(self) -> dict:
+        """Zero-velocity's loss on the validation and on training windows, and their ratio."""
+        val = mean_and_error(self._losses(self.val_batch, zero_velocity=True))
+        train = float(self._losses(self.reference_batch, zero_velocity=True).mean())
+        return {
+            "zero_velocity_val_loss": val[0],
+            "zero_velocity_val_se": val[1],
+            "zero_velocity_train_loss": train,
+            "zero_velocity_ratio": val[0] / train,
+        }
 
     # ------------------------------------------------------------------ state
 
@@ -218,6 +303,7 @@ class Trainer:
             "space": self.space,
             "dim": self.normalizer.used_dim,
             "dataset": self.dataset_info,
+            "validation": self.validation_info,
             "hmrsim_version": code_version(),
         }
 
@@ -257,19 +343,13 @@ class Trainer:
 
     # ------------------------------------------------------------------ loop
 
-    def validate(self) -> float:
-        self.model.eval()
-        with torch.no_grad():
-            split = self.config.observed
-            obs, fut = self.val_batch[:, :split], self.val_batch[:, split:]
-            pred = self.model(obs, fut.shape[1])
-            value = float(self.loss(pred, fut))
-        self.model.train()
-        return value
+    def validate(self) -> tuple[float, float]:
+        """The validation loss and its standard error over the validation windows."""
+        return mean_and_error(self._losses(self.val_batch))
 
     def step(self) -> float:
         c = self.config
-        batch = torch.as_tensor(self.sampler.sample(c.batch_size), dtype=torch.float32)
+        batch = self._batch(self.sampler.sample(c.batch_size))
         obs, fut = batch[:, : c.observed], batch[:, c.observed :]
         pred = self.model(obs, c.horizon)
         loss = self.loss(pred, fut)
@@ -296,21 +376,24 @@ class Trainer:
         recent: list[float] = []
         val = self.best["val_loss"] if self.iteration else float("nan")
         with bar, log_path.open("a") as log:
+            if not self.iteration:
+                log.write(json.dumps({"iteration": 0, **self.validation_info}) + "\n")
             while self.iteration < c.iterations:
                 recent.append(self.step())
                 self.iteration += 1
                 bar.update(1)
                 done = self.iteration == c.iterations
                 if self.iteration % c.val_every == 0 or done:
-                    val = self.validate()
+                    val, se = self.validate()
                     if val < self.best["val_loss"]:
-                        self.best = {"iteration": self.iteration, "val_loss": val}
+                        self.best = {"iteration": self.iteration, "val_loss": val, "val_se": se}
                         save_tensors(self.run_dir / "best.pt", {"model": self.model.state_dict()})
                         write_json(self.run_dir / "best.json", self.best)
                     record = {
                         "iteration": self.iteration,
                         "loss": float(np.mean(recent)),
                         "val_loss": val,
+                        "val_se": se,
                         "lr": self.scheduler.get_last_lr()[0],
                         "seconds": time.perf_counter() - started,
                     }
@@ -326,8 +409,32 @@ class Trainer:
             "trained_iterations": self.iteration - start_iteration,
             "seconds": elapsed,
             "best": self.best,
+            "validation": self.validation_info,
             "run_dir": str(self.run_dir),
         }
+
+
+def validation_label(motion: Motion, by: str) -> str:
+    """What ``val_by`` groups a training sequence by: its subject (its own name when the data
+    name none) or its action."""
+    if by == "action":
+        return str(motion.meta.get("action", motion.name))
+    return str(motion.meta.get("subject", motion.name))
+
+
+def strided_windows(arrays: list[np.ndarray], window: int) -> list[np.ndarray]:
+    """``(n, window, D)`` training windows starting every :data:`NORMALIZER_STRIDE` frames, one
+    array per sequence that holds a window."""
+    return [np.stack([a[s : s + window] for s in range(0, len(a) - window + 1, NORMALIZER_STRIDE)])
+            for a in arrays if len(a) >= window]  # fmt: skip
+
+
+def mean_and_error(values: torch.Tensor) -> tuple[float, float]:
+    """Mean and standard error of the mean of ``(n,)`` per-window values (windows taken as
+    independent; overlapping windows make the true error somewhat larger)."""
+    v = values.double()
+    se = float(v.std(unbiased=True) / np.sqrt(len(v))) if len(v) > 1 else float("nan")
+    return float(v.mean()), se
 
 
 def train(settings: dict, run_dir: str | Path, resume: bool = False, progress: bool = True) -> dict:
@@ -359,7 +466,7 @@ def validation_loss(run_dir: str | Path, data_dir: str | None = None, which: str
     config, _ = split_settings(settings)
     trainer = Trainer(config, saved["model"]["config"], run_dir)
     trainer.model.load_state_dict(load_tensors(run_dir / f"{which}.pt")["model"])
-    return trainer.validate()
+    return trainer.validate()[0]
 
 
 # ---------------------------------------------------------------------- CLI
@@ -373,12 +480,15 @@ def _handle(args: argparse.Namespace) -> int:
     if args.data_dir:
         settings["data_dir"] = args.data_dir
     result = train(settings, args.out, resume=args.resume, progress=not args.quiet)
-    best = result["best"]
+    best, v = result["best"], result["validation"]
     print(
         f"trained {args.model} on {args.dataset}: {result['iterations']} iterations "
         f"({result['trained_iterations']} in this run, {result['seconds']:.1f} s); best "
-        f"validation loss {best['val_loss']:.5f} at iteration {best['iteration']}; "
-        f"run in {args.out}"
+        f"validation loss {best['val_loss']:.5f} +- {best.get('val_se', float('nan')):.5f} at "
+        f"iteration {best['iteration']}; zero-velocity {v['zero_velocity_val_loss']:.5f} +- "
+        f"{v['zero_velocity_val_se']:.5f} on the {v['windows']} validation windows (held out "
+        f"by {v['by']}: {', '.join(v['held_out'])}), {v['zero_velocity_train_loss']:.5f} on "
+        f"training windows (ratio {v['zero_velocity_ratio']:.2f}); run in {args.out}"
     )
     return 0
 
@@ -390,7 +500,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description=(
             "Train a forecasting model. Paper defaults: Adam 1e-3 x0.9 every 10k iterations, "
             "batch 16, gradient clip 5, 50 observed -> 10 predicted frames, chain loss. "
-            "Validation windows come from held-out training frames; best.pt keeps the best."
+            "Validation windows (val_windows, 256) come from held-out training sequences "
+            "(val_by: subject, action or tail; default per dataset), reported beside "
+            "zero-velocity's; best.pt keeps the best. root=relative (default) shows Lie-space "
+            "models the root relative to the last observed frame."
         ),
         epilog=(
             "examples:\n"

@@ -213,3 +213,16 @@ def test_an_output_path_the_system_refuses_is_one_clear_error(tmp_path, capsys):
         assert err.count("\n") == 0 and err.startswith("hmrsim: error:"), err
     assert str(tmp_path) in err and "directory" in err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file"]  # no temporary left behind
+
+
+def test_a_tiny_model_learns_to_beat_zero_velocity_on_held_out_windows(tmp_path):
+    """Training is worth it: on held-out synthetic sequences (256 seeded windows of the held-out
+    subject), a small Res-GRU after 80 iterations beats repeating the last frame clearly."""
+    settings = {"dataset": "synthetic-mouse", "model": "res_gru", "hidden": 32, "batch_size": 16,
+                "observed": 10, "horizon": 5, "iterations": 80, "val_every": 40}  # fmt: skip
+    result = train(settings, tmp_path / "run", progress=False)
+    v = result["validation"]
+    assert v["by"] == "subject" and v["windows"] >= 256
+    assert 0.7 < v["zero_velocity_ratio"] < 1.4  # the held-out windows are as hard as training's
+    assert result["best"]["val_loss"] < 0.8 * v["zero_velocity_val_loss"]
+    assert result["best"]["val_se"] < 0.1 * result["best"]["val_loss"]

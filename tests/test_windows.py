@@ -8,7 +8,12 @@ import numpy as np
 import pytest
 import torch
 
-from forecast.datasets.windows import Normalizer, TrainSampler, split_validation
+from forecast.datasets.windows import (
+    Normalizer,
+    TrainSampler,
+    split_validation,
+    validation_starts,
+)
 from forecast.errors import DataError, UserError
 
 
@@ -98,16 +103,51 @@ def test_tail_validation_takes_the_last_tenth_without_overlap():
     assert split_validation(arrays, 0.0) == (arrays, [])
 
 
-def test_sequence_validation_holds_out_whole_sequences():
+def test_subject_validation_holds_out_the_smallest_whole_subject():
     arrays = _arrays(lengths=(50, 60, 70, 80, 90))
-    train, val = split_validation(arrays, 0.3, by="sequence")
-    assert [len(a) for a in train] == [50, 60, 70] and [len(a) for a in val] == [80, 90]
-    with pytest.raises(DataError, match="at least two"):
-        split_validation(arrays[:1], 0.3, by="sequence")
+    labels = ["S1", "S2", "S2", "S3", "S1"]  # frames: S1 140, S2 130, S3 80
+    train, val = split_validation(arrays, by="subject", labels=labels, min_length=60)
+    # S3 has the fewest frames; S2 holds a 60-frame window too but has more
+    assert [len(a) for a in val] == [80] and [len(a) for a in train] == [50, 60, 70, 90]
+    with pytest.raises(DataError, match="two training subjects"):
+        split_validation(arrays, by="subject", labels=["S1"] * 5)
+    with pytest.raises(UserError, match="one label per sequence"):
+        split_validation(arrays, by="subject", labels=["S1"])
+
+
+def test_action_validation_holds_out_the_shortest_file_of_each_action():
+    arrays = _arrays(lengths=(50, 60, 70, 80, 90, 100))
+    labels = ["walk", "walk", "walk", "run", "run", "jump"]
+    train, val = split_validation(arrays, by="action", labels=labels, min_length=55)
+    # walk: the 50-frame file cannot hold a window, so 60 goes; run: 80; jump has one file only
+    assert [len(a) for a in val] == [60, 80] and [len(a) for a in train] == [50, 70, 90, 100]
+    with pytest.raises(DataError, match="two sequences"):
+        split_validation(arrays[:1], by="action", labels=labels[:1])
     with pytest.raises(UserError, match="fraction"):
         split_validation(arrays, 1.0)
-    with pytest.raises(UserError, match="tail or sequence"):
+    with pytest.raises(UserError, match="subject, action, tail"):
         split_validation(arrays, 0.1, by="random")
+
+
+def test_validation_starts_draw_alike_from_each_sequence_within_bounds():
+    chosen = validation_starts([300, 61, 20, 100], window=60, count=256, seed=4)
+    per = {i: [s for j, s in chosen if j == i] for i in range(4)}
+    assert [len(per[i]) for i in range(4)] == [86, 86, 0, 86]
+    assert len(set(per[0])) == 86 and set(per[1]) <= {0, 1}  # repeats only where it must
+    assert all(0 <= s <= n - 60 for i, n in enumerate([300, 61, 20, 100]) for s in per[i])
+    assert validation_starts([300, 61, 20, 100], 60, 256, seed=4) == chosen
+    with pytest.raises(DataError, match="holds a 60-frame window"):
+        validation_starts([20], 60, 8, seed=0)
+
+
+def test_sequence_sampling_weighs_every_sequence_alike():
+    arrays = [np.full((1000, 1), 0.0), np.full((70, 1), 1.0)]
+    by_window = TrainSampler(arrays, 60, seed=0).sample_index(4000)[:, 0].mean()
+    by_sequence = TrainSampler(arrays, 60, seed=0, by="sequence").sample_index(4000)[:, 0]
+    assert by_window < 0.03 and abs(by_sequence.mean() - 0.5) < 0.03
+    assert by_sequence.max() == 1
+    with pytest.raises(UserError, match="window, sequence"):
+        TrainSampler(arrays, 60, by="action")
 
 
 # ---------------------------------------------------------------------- normaliser

@@ -231,7 +231,11 @@ class Dataset(ABC):
     ``splits`` describes the standard split in words (subjects or folders per split);
     ``protocols`` the test protocols, ``default_protocol`` the one used when none is named;
     ``needs_data`` is False for datasets generated in memory; ``get_data`` says where the files
-    come from (printed when the data folder is missing)."""
+    come from (printed when the data folder is missing); ``validation_by`` how ``hmrsim train``
+    holds out validation sequences by default, like the test split (a whole ``subject``, or one
+    sequence per ``action``; see :func:`forecast.datasets.windows.split_validation`);
+    ``sample_by`` how it draws training windows by default (``window`` or ``sequence``, see
+    :class:`forecast.datasets.windows.TrainSampler`)."""
 
     name: str = ""
     description: str = ""
@@ -241,6 +245,8 @@ class Dataset(ABC):
     default_protocol: str = "all"
     needs_data: bool = True
     get_data: str = ""
+    validation_by: str = "subject"
+    sample_by: str = "window"
 
     # -------------------------------------------------------------- skeleton
 
@@ -347,6 +353,8 @@ class Dataset(ABC):
             "protocols": {k: p.description for k, p in self.protocols.items()},
             "default_protocol": self.default_protocol,
             "needs_data": self.needs_data,
+            "validation_by": self.validation_by,
+            "sample_by": self.sample_by,
         }
 
 

@@ -121,6 +121,8 @@ class CMU(Dataset):
         "all": Protocol("all", "every valid start (stride 1)", 25, _REPORT_FRAMES, _REPORT_MS),
     }  # fmt: skip
     default_protocol = "ltd8"
+    validation_by = "action"  # the test split is one unseen file per action
+    sample_by = "sequence"  # as Li et al.'s loader; a few long files hold most training frames
     get_data = (
         "Get the benchmark's train/ and test/ folders from the repositories of LTD "
         "(wei-mao-2019/LearnTrajDep) or DMGNN (limaosen0/DMGNN, data/cmu)."

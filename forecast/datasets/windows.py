@@ -4,15 +4,22 @@ All of it works on plain ``(T, D)`` arrays (the models' frames: ``Motion.free`` 
 so it knows nothing of skeletons or files.
 
 * :class:`TrainSampler` draws random windows of ``window = observed + horizon`` consecutive
-  frames from the training sequences with a seeded ``numpy.random.Generator``. Every valid
-  window is equally likely (a sequence is picked with probability proportional to its number of
-  windows, then a start uniformly). ``state_dict()`` is plain JSON (the generator's state as hex
-  strings), so a resumed run draws exactly the batches an uninterrupted one would.
-* :func:`split_validation` carves validation frames out of the *training* split only: by default
-  the last ``fraction`` of every training sequence (at least ``min_length`` frames, so a window
-  fits), training keeping the frames before it; a sequence too short to give both a training and
-  a validation part stays whole in training. ``by="sequence"`` holds out whole sequences instead
-  (the last ``ceil(fraction N)``, at least one), for held-out-subject validation.
+  frames from the training sequences with a seeded ``numpy.random.Generator``. ``by="window"``:
+  every valid window is equally likely (a sequence is picked with probability proportional to
+  its number of windows, then a start uniformly); ``by="sequence"``: every sequence that holds a
+  window is equally likely, then a start uniformly (the CMU benchmark's loaders, whose test set
+  weighs every action alike while a few long files hold most training frames).
+  ``state_dict()`` is plain JSON (the generator's state as hex strings), so a resumed run draws
+  exactly the batches an uninterrupted one would.
+* :func:`split_validation` carves validation frames out of the *training* split only, in one of
+  three ways (``by``). ``subject``: every sequence of one whole training subject (the one with
+  the fewest frames, so training keeps the most), as the fish, mouse and H3.6M test sets are
+  subjects never trained on. ``action``: per action, its shortest sequence that holds a window
+  (actions with a single such sequence keep it), as the CMU test set is one unseen file per
+  action. ``tail``: the last ``fraction`` of every sequence, which on the animal data is not
+  representative (the fish's last frames are almost still), kept for data without subjects or
+  actions. :func:`validation_starts` then draws seeded windows from the held-out sequences, the
+  same number from each, as the test protocols draw the same number per test file.
 * :class:`Normalizer`: per-dimension mean and standard deviation over every training frame
   (``ddof=0``, as in the literature); dimensions whose std is below ``1e-4`` are dropped from the
   model input (Martinez et al.'s ``dimensions_to_ignore``), and filled back with their mean on
@@ -31,6 +38,7 @@ import torch
 from forecast.errors import DataError, UserError
 
 STD_THRESHOLD = 1e-4
+SAMPLERS = ("window", "sequence")
 
 
 def _as_arrays(arrays: Sequence[np.ndarray], what: str) -> list[np.ndarray]:
@@ -53,7 +61,12 @@ class TrainSampler:
 
     ``window``: frames per window (``observed + horizon``; the caller splits them)."""
 
-    def __init__(self, arrays: Sequence[np.ndarray], window: int, seed: int = 0) -> None:
+    def __init__(
+        self, arrays: Sequence[np.ndarray], window: int, seed: int = 0, by: str = "window"
+    ) -> None:
+        if by not in SAMPLERS:
+            raise UserError(f"unknown sampling {by!r}; choose one of {', '.join(SAMPLERS)}")
+        self.by = by
         self.arrays = _as_arrays(arrays, "training windows")
         self.window = int(window)
         if self.window < 1:
@@ -76,11 +89,16 @@ class TrainSampler:
 
     def sample_index(self, batch_size: int) -> np.ndarray:
         """``(batch, 2)`` rows of (sequence, start) for the next batch."""
-        flat = self.rng.integers(0, self.num_windows, size=int(batch_size))
+        if self.by == "sequence":
+            usable = np.flatnonzero(self.counts)
+            seq = usable[self.rng.integers(0, len(usable), size=int(batch_size))]
+            start = self.rng.integers(0, self.counts[seq])
+        else:
+            flat = self.rng.integers(0, self.num_windows, size=int(batch_size))
+            edges = np.cumsum(self.counts)
+            seq = np.searchsorted(edges, flat, side="right")
+            start = flat - (edges[seq] - self.counts[seq])
         self.draws += int(batch_size)
-        edges = np.cumsum(self.counts)
-        seq = np.searchsorted(edges, flat, side="right")
-        start = flat - (edges[seq] - self.counts[seq])
         return np.stack([seq, start], axis=1)
 
     def sample(self, batch_size: int) -> np.ndarray:
@@ -127,40 +145,102 @@ class TrainSampler:
 # ---------------------------------------------------------------------- validation split
 
 
+VALIDATION_SPLITS = ("subject", "action", "tail")
+
+
 def split_validation(
     arrays: Sequence[np.ndarray],
     fraction: float = 0.1,
     min_length: int = 1,
     by: str = "tail",
+    labels: Sequence[str] | None = None,
 ) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """``(train, validation)`` arrays carved from the training sequences (module docstring).
 
     ``by="tail"``: per sequence of ``T`` frames, the last ``max(ceil(fraction T), min_length)``
     frames are validation when at least ``min_length`` frames remain for training; otherwise
-    the sequence stays whole in training. ``by="sequence"``: the last ``ceil(fraction N)``
-    sequences (at least one, and never all) are validation."""
+    the sequence stays whole in training. ``by="subject"`` / ``"action"``: ``labels`` names each
+    sequence's subject / action and whole sequences are held out (``fraction`` is not used);
+    only sequences of at least ``min_length`` frames are ever held out."""
     arrays = list(arrays)
+    if by not in VALIDATION_SPLITS:
+        raise UserError(
+            f"unknown validation split {by!r}; choose one of {', '.join(VALIDATION_SPLITS)}"
+        )
+    if by == "tail":
+        return _split_tails(arrays, fraction, int(min_length))
+    if labels is None or len(labels) != len(arrays):
+        raise UserError(f"validation by {by}: one label per sequence is needed")
+    held = _held_out(arrays, list(labels), by, int(min_length))
+    return (
+        [a for a, h in zip(arrays, held, strict=True) if not h],
+        [a for a, h in zip(arrays, held, strict=True) if h],
+    )
+
+
+def _held_out(arrays: list[np.ndarray], labels: list[str], by: str, min_length: int) -> list[bool]:
+    fits = [len(a) >= min_length for a in arrays]
+    kinds = list(dict.fromkeys(labels))
+    if by == "subject":
+        fitting = {lab for f, lab in zip(fits, labels, strict=True) if f}
+        candidates = [k for k in kinds if k in fitting]
+        if len(kinds) < 2 or not candidates:
+            raise DataError(
+                "validation by subject needs two training subjects, one with a sequence of at "
+                f"least {min_length} frames (found {len(kinds)}: {', '.join(kinds)})"
+            )
+        frames = {k: sum(len(a) for a, lab in zip(arrays, labels, strict=True) if lab == k)
+                  for k in kinds}  # fmt: skip
+        chosen = min(candidates, key=lambda k: (frames[k], -kinds.index(k)))
+        return [lab == chosen for lab in labels]
+    held = [False] * len(arrays)
+    for k in kinds:
+        usable = [i for i, lab in enumerate(labels) if lab == k and fits[i]]
+        if len(usable) >= 2:
+            held[min(usable, key=lambda i: (len(arrays[i]), -i))] = True
+    if not any(held):
+        raise DataError(
+            f"validation by action needs an action with two sequences of at least {min_length} "
+            "frames"
+        )
+    return held
+
+
+def _split_tails(
+    arrays: list[np.ndarray], fraction: float, min_length: int
+) -> tuple[list[np.ndarray], list[np.ndarray]]:
     if not 0.0 <= fraction < 1.0:
         raise UserError(f"validation fraction must be in [0, 1), got {fraction}")
     if fraction == 0.0:
         return arrays, []
-    if by == "sequence":
-        if len(arrays) < 2:
-            raise DataError("holding out whole sequences needs at least two training sequences")
-        k = min(len(arrays) - 1, max(1, math.ceil(fraction * len(arrays))))
-        return arrays[:-k], arrays[-k:]
-    if by != "tail":
-        raise UserError(f"unknown validation split {by!r}; choose tail or sequence")
     train, val = [], []
     for a in arrays:
         n = len(a)
-        m = max(math.ceil(fraction * n), int(min_length))
-        if n - m >= int(min_length):
+        m = max(math.ceil(fraction * n), min_length)
+        if n - m >= min_length:
             train.append(a[: n - m])
             val.append(a[n - m :])
         else:
             train.append(a)
     return train, val
+
+
+def validation_starts(
+    lengths: Sequence[int], window: int, count: int, seed: int
+) -> list[tuple[int, int]]:
+    """``(sequence, start)`` of about ``count`` seeded validation windows, the same number from
+    every sequence that holds one (without repeats where it has enough starts), in order."""
+    usable = [i for i, n in enumerate(lengths) if n >= window]
+    if not usable:
+        raise DataError(f"no validation sequence holds a {window}-frame window")
+    rng = np.random.default_rng(seed)
+    each = math.ceil(count / len(usable))
+    out = []
+    for i in usable:
+        n = lengths[i] - window + 1
+        starts = rng.choice(n, size=each, replace=n < each)
+        out += [(i, int(s)) for s in np.sort(starts)]
+    return out
 
 
 # ---------------------------------------------------------------------- normaliser
