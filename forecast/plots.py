@@ -31,3 +31,35 @@ def plot_errors(reports: list[dict], path: Path) -> Path:
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", dpi=110)
     return write_atomic(path, buffer.getvalue())
+
+
+def plot_validation(curves: dict[str, tuple[list[dict], dict]], title: str, path: Path) -> Path:
+    """Validation loss (with its standard error) against iterations, one line per run, and
+    zero-velocity's loss on the same windows as a band. ``curves``: label -> (the run's
+    ``log.jsonl`` records, its ``config.json`` ``validation`` entry)."""
+    fig = Figure(figsize=(6.0, 3.8))
+    ax = fig.subplots()
+    zero = None
+    for label, (records, validation) in curves.items():
+        points = [r for r in records if "val_loss" in r]
+        its = [r["iteration"] for r in points]
+        val = [r["val_loss"] for r in points]
+        se = [r.get("val_se", 0.0) for r in points]
+        line = ax.plot(its, val, marker=".", label=label)[0]
+        low = [v - e for v, e in zip(val, se, strict=True)]
+        high = [v + e for v, e in zip(val, se, strict=True)]
+        ax.fill_between(its, low, high, color=line.get_color(), alpha=0.2, linewidth=0)
+        zero = validation
+    if zero is not None:
+        z, e = zero["zero_velocity_val_loss"], zero["zero_velocity_val_se"]
+        ax.axhline(z, color="black", linestyle="--", label="zero-velocity")
+        ax.axhspan(z - e, z + e, color="black", alpha=0.1, linewidth=0)
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("validation loss (chain loss, normalised)")
+    ax.set_title(title, fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=110)
+    return write_atomic(path, buffer.getvalue())

@@ -493,7 +493,38 @@ def _handle(args: argparse.Namespace) -> int:
     return 0
 
 
+def _handle_curves(args: argparse.Namespace) -> int:
+    from forecast.plots import plot_validation
+
+    curves, held = {}, set()
+    for item in args.runs:
+        label, sep, folder = item.partition("=")
+        run = Path(folder if sep else item)
+        config = read_json(run / "config.json")
+        if "validation" not in config:
+            raise UserError(f"{run}: the run records no validation windows (an older run)")
+        records = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
+        curves[label if sep else config["model"]["name"]] = (records, config["validation"])
+        v = config["validation"]
+        held.add(f"{config['train']['dataset']}, {v['windows']} windows held out by {v['by']}")
+    if len(held) != 1:
+        raise UserError(f"runs validated on different windows: {'; '.join(sorted(held))}")
+    plot_validation(curves, held.pop(), Path(args.out))
+    print(f"wrote {args.out}")
+    return 0
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
+    c = subparsers.add_parser(
+        "curves",
+        help="plot training runs' validation loss beside zero-velocity's",
+        description="Validation loss (+- standard error) against iterations for runs validated "
+        "on the same windows, with zero-velocity's loss on them as a band (PNG).",
+    )
+    c.add_argument("--runs", nargs="+", required=True, metavar="RUN",
+                   help="run folders, or NAME=RUN_DIR")  # fmt: skip
+    c.add_argument("--out", required=True, help="PNG to write")
+    c.set_defaults(func=_handle_curves)
     p = subparsers.add_parser(
         "train",
         help="train a forecaster on a dataset's training split",

@@ -97,6 +97,20 @@ def test_a_chain_turning_through_pi_keeps_its_root_frame_continuous():
     np.testing.assert_allclose(fitted[:, 1:, :3], 0.0, atol=1e-6)  # the body stays straight
 
 
+def test_a_tilted_camera_leaves_the_bones_parameters_unchanged():
+    sk = S.get("mouse")
+    motion = datasets.get("synthetic-mouse").sequences(None, "test")[0]
+    tilt = lie.so3_exp(np.array([0.35, -0.2, 0.7]))
+    tilted = motion.positions @ tilt.T
+    up = kinematics.floor_normal(tilted, sk)
+    np.testing.assert_allclose(up, tilt @ kinematics.floor_normal(motion.positions, sk), atol=1e-9)
+    a = kinematics.positions_to_lie(
+        motion.positions, sk, kinematics.floor_normal(motion.positions, sk)
+    )
+    b = kinematics.positions_to_lie(tilted, sk, up)
+    np.testing.assert_allclose(b[:, 1:, :3], a[:, 1:, :3], atol=1e-6)
+
+
 def test_a_relative_root_forecast_moves_with_the_observed_root(tmp_path):
     settings = {"dataset": "synthetic-mouse", "model": "res_gru", "hidden": 8, "batch_size": 4,
                 "observed": 10, "horizon": 4, "val_every": 3, "val_windows": 8,

@@ -226,3 +226,16 @@ def test_a_tiny_model_learns_to_beat_zero_velocity_on_held_out_windows(tmp_path)
     assert 0.7 < v["zero_velocity_ratio"] < 1.4  # the held-out windows are as hard as training's
     assert result["best"]["val_loss"] < 0.8 * v["zero_velocity_val_loss"]
     assert result["best"]["val_se"] < 0.1 * result["best"]["val_loss"]
+
+
+def test_curves_plots_runs_validated_alike_and_refuses_others(tmp_path, capsys):
+    train({**TINY, "iterations": 6}, tmp_path / "a", progress=False)
+    train({**TINY, "model": "res_gru", "iterations": 6}, tmp_path / "b", progress=False)
+    out = tmp_path / "curves.png"
+    assert main(["curves", "--runs", f"hmr={tmp_path / 'a'}", str(tmp_path / "b"),
+                 "--out", str(out)]) == 0  # fmt: skip
+    assert out.read_bytes()[:4] == b"\x89PNG"
+    train({**TINY, "val_windows": 16, "iterations": 3}, tmp_path / "c", progress=False)
+    assert main(["curves", "--runs", str(tmp_path / "a"), str(tmp_path / "c"),
+                 "--out", str(out)]) == 2  # fmt: skip
+    assert "different windows" in capsys.readouterr().err
