@@ -17,6 +17,7 @@ import torch
 
 from forecast import models
 from forecast import skeleton as skeletons
+from forecast import threads as torch_threads
 from forecast.checkpoint import CheckpointError, load_weights, read_json
 from forecast.datasets.windows import Normalizer
 from forecast.errors import UserError
@@ -95,8 +96,13 @@ class Forecaster:
             normalizer = Normalizer.from_state_dict(config["normalizer"])
             name = config["model"]["name"]
             model = models.build(name, int(config["dim"]), **config["model"]["config"])
-            train = config["train"]
-        except (KeyError, TypeError, ValueError) as exc:
+            observed = config["train"].get("observed", 50)
+            if isinstance(observed, bool) or not isinstance(observed, int) or observed < 1:
+                raise ValueError(f"train.observed must be a whole number >= 1, got {observed!r}")
+            root = config["train"].get("root", "absolute")
+            if root not in ("relative", "absolute"):
+                raise ValueError(f"train.root must be relative or absolute, got {root!r}")
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
             raise CheckpointError(
                 f"{run_dir / 'config.json'}: incomplete or invalid ({exc})"
             ) from None
@@ -106,15 +112,19 @@ class Forecaster:
         load_weights(model, weights)
         return cls(
             model, skeleton, normalizer, fps=skeleton.fps, method=name,
-            observed=int(train.get("observed", 50)), source=str(run_dir),
-            relative_root=train.get("root", "absolute") == "relative",
+            observed=observed, source=str(run_dir),
+            relative_root=root == "relative",
         )  # fmt: skip
 
     # ------------------------------------------------------------------ use
 
-    def forecast(self, observed: np.ndarray, horizon: int) -> np.ndarray:
+    def forecast(
+        self, observed: np.ndarray, horizon: int, *, threads: int | None = None
+    ) -> np.ndarray:
         """Forecast ``horizon`` frames after ``observed`` (``(T_obs, D)`` or ``(B, T_obs, D)``
-        raw frames); returns raw frames of the same leading shape, float64."""
+        raw frames); returns raw frames of the same leading shape, float64. ``threads``: torch
+        threads for this call (default: one, the measured best for a forecast; see
+        :mod:`forecast.threads`)."""
         x = np.asarray(observed, dtype=np.float64)
         single = x.ndim == 2
         if single:
@@ -128,10 +138,15 @@ class Forecaster:
             raise UserError(f"{self.method}: observed frames contain NaN or inf")
         if int(horizon) < 1:
             raise UserError(f"{self.method}: horizon must be at least one frame")
+        if x.shape[1] < self.model.min_observed:
+            raise UserError(
+                f"{self.method}: needs at least {self.model.min_observed} observed frames, got "
+                f"{x.shape[1]}"
+            )
         x = x[:, -self.observed :]
         seen = to_root_frame(x, -1, self.ball_joints) if self.relative_root else x
         norm = self.normalizer.normalize(seen) if self.normalizer is not None else seen
-        with torch.inference_mode():
+        with torch_threads.using(threads, "forecast"), torch.inference_mode():
             out = self.model(torch.as_tensor(norm, dtype=torch.float32), int(horizon))
         out = out.double().numpy()
         pred = self.normalizer.denormalize(out) if self.normalizer is not None else out
@@ -145,14 +160,17 @@ class Forecaster:
         seconds: float | None = None,
         frames: int | None = None,
         ground_truth: np.ndarray | None = None,
+        *,
+        threads: int | None = None,
     ) -> Rollout:
-        """A :class:`Rollout` of ``seconds`` (or ``frames``) after ``observed`` (``(T_obs, D)``)."""
+        """A :class:`Rollout` of ``seconds`` (or ``frames``) after ``observed`` (``(T_obs, D)``);
+        ``threads`` as for :meth:`forecast`."""
         if frames is None:
             if seconds is None:
                 raise UserError("give seconds or frames to forecast")
             frames = int(round(float(seconds) * self.fps))
         observed = np.asarray(observed, dtype=np.float64)
-        predicted = self.forecast(observed, frames)
+        predicted = self.forecast(observed, frames, threads=threads)
         return Rollout(
             skeleton=self.skeleton, fps=self.fps, observed=observed, predicted=predicted,
             method=self.method, ground_truth=ground_truth, space=self.space,

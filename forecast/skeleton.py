@@ -5,12 +5,13 @@ parents always come before their children) and a rest offset ``offsets[j]``: the
 parent joint to joint ``j`` in the parent's rotation frame at rest, as in the exp-map literature
 (Martinez et al. 2017, Mao et al. 2019). The root's offset is a constant added to the root position.
 
-Bone-aligned frames (DESIGN.md section 3): frame ``j`` sits at joint ``j``; its x-axis points along
-the bone to joint ``j``'s *primary child* (the child with a non-zero offset heading the largest
-subtree), or along the incoming bone for a leaf. ``align[j]`` is the constant rotation from joint
-``j``'s exp-map frame to its bone frame, and ``bone_t[j]`` the constant position of joint ``j`` in
-its parent's bone frame: ``(l_j, 0, 0)`` for a primary child, the rest offset re-expressed for the
-other children of a branching joint. Bone lengths never change because ``bone_t`` is constant.
+Bone-aligned frames (docs/design.md section 3): frame ``j`` sits at joint ``j``; its x-axis points
+along the bone to joint ``j``'s *primary child* (the child with a non-zero offset heading the
+largest subtree), or along the incoming bone for a leaf. ``align[j]`` is the constant rotation from
+joint ``j``'s exp-map frame to its bone frame, and ``bone_t[j]`` the constant position of joint
+``j`` in its parent's bone frame: ``(l_j, 0, 0)`` for a primary child, the rest offset re-expressed
+for the other children of a branching joint. Bone lengths never change because ``bone_t`` is
+constant.
 
 Degrees of freedom per joint: 6 for the root (rotation and position), 3 for a ball joint, 2 for a
 bone of a position-derived chain (fish, mouse: the twist about the bone cannot be seen, it is 0),
@@ -19,6 +20,7 @@ bone of a position-derived chain (fish, mouse: the twist about the bone cannot b
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -249,18 +251,54 @@ class Skeleton:
 
 
 def from_dict(d: dict) -> Skeleton:
-    try:
-        return Skeleton(
-            name=str(d["name"]),
-            joint_names=tuple(d["joint_names"]),
-            parents=tuple(d["parents"]),
-            offsets=np.asarray(d["offsets"], dtype=np.float64),
-            dof=tuple(d["dof"]),
-            units=str(d.get("units", "")),
-            fps=float(d.get("fps", 25.0)),
-        )
-    except (KeyError, TypeError) as exc:
-        raise SkeletonError(f"incomplete skeleton definition: {exc}") from None
+    """A skeleton from :meth:`Skeleton.to_dict`'s form (e.g. parsed JSON), every field checked."""
+    if not isinstance(d, dict):
+        raise SkeletonError(f"a skeleton definition must be an object, got {type(d).__name__}")
+    missing = [k for k in ("name", "joint_names", "parents", "offsets", "dof") if k not in d]
+    if missing:
+        raise SkeletonError(f"incomplete skeleton definition: no {', '.join(missing)}")
+    name = d["name"]
+    if not isinstance(name, str):
+        raise SkeletonError("skeleton definition: 'name' must be a string")
+    label = f"skeleton {name!r}"
+
+    def whole_numbers(key: str) -> tuple[int, ...]:
+        v = d[key]
+        if not isinstance(v, list | tuple) or not all(_is_int(x) for x in v):
+            raise SkeletonError(f"{label}: '{key}' must be a list of whole numbers")
+        return tuple(v)
+
+    names = d["joint_names"]
+    if not isinstance(names, list | tuple) or not all(isinstance(x, str) for x in names):
+        raise SkeletonError(f"{label}: 'joint_names' must be a list of strings")
+    rows = d["offsets"]
+    ok = isinstance(rows, list | tuple) and all(
+        isinstance(r, list | tuple) and len(r) == 3 and all(_is_real(x) for x in r) for r in rows
+    )
+    if not ok:
+        raise SkeletonError(f"{label}: 'offsets' must be a list of [x, y, z] numbers per joint")
+    units, fps = d.get("units", ""), d.get("fps", 25.0)
+    if not isinstance(units, str):
+        raise SkeletonError(f"{label}: 'units' must be a string")
+    if not _is_real(fps) or not (math.isfinite(fps) and fps > 0):
+        raise SkeletonError(f"{label}: 'fps' must be a positive number, got {fps!r}")
+    return Skeleton(
+        name=name,
+        joint_names=tuple(names),
+        parents=tuple(int(p) for p in whole_numbers("parents")),
+        offsets=np.array(rows, dtype=np.float64).reshape(-1, 3),
+        dof=tuple(int(k) for k in whole_numbers("dof")),
+        units=units,
+        fps=float(fps),
+    )
+
+
+def _is_int(x) -> bool:
+    return isinstance(x, int | np.integer) and not isinstance(x, bool)
+
+
+def _is_real(x) -> bool:
+    return isinstance(x, int | float | np.integer | np.floating) and not isinstance(x, bool)
 
 
 def chain(

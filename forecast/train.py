@@ -1,6 +1,6 @@
 """``hmrsim train``: fit a forecaster on a dataset's training split.
 
-Paper defaults (section 4 of DESIGN.md): Adam, learning rate 1e-3 decayed x0.9 every 10k
+Paper defaults (docs/design.md section 4): Adam, learning rate 1e-3 decayed x0.9 every 10k
 iterations, batch 16, gradient-norm clip 5, 50 observed -> 10 predicted frames, the chain loss.
 
 Validation windows come from held-out training sequences drawn like the test set
@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import time
 import tomllib
 from dataclasses import dataclass
@@ -86,7 +87,7 @@ class TrainConfig:
     val_windows: int = 256
     root: str = "relative"
     checkpoint_every: int = 1000
-    threads: int = 0  # 0: leave torch's default
+    threads: int = 0  # 0: torch's own, one per core (forecast.threads)
 
     def __post_init__(self) -> None:
         at_least_one = ("iterations", "batch_size", "lr_decay_every", "observed", "horizon",
@@ -96,8 +97,10 @@ class TrainConfig:
                 raise UserError(f"setting {key}={getattr(self, key)}: must be at least 1")
         positive = {"lr": self.lr, "clip": self.clip}
         for key, value in positive.items():
-            if not value > 0:  # also catches NaN
-                raise UserError(f"setting {key}={value}: must be positive")
+            if not (value > 0 and math.isfinite(value)):  # also catches NaN
+                raise UserError(f"setting {key}={value}: must be a positive number")
+        if self.seed < 0:
+            raise UserError(f"setting seed={self.seed}: must be >= 0")
         if not 0 < self.lr_decay <= 1:
             raise UserError(f"setting lr_decay={self.lr_decay}: must be in (0, 1]")
         if not self.position_weight >= 0:
@@ -121,7 +124,15 @@ TRAIN_KEYS = {f.name for f in dataclasses.fields(TrainConfig)}
 
 def _coerce(value, target_type):
     if not isinstance(value, str):
-        return value
+        # From a TOML file: already typed, and it must be the setting's type.
+        numeric = isinstance(value, int | float) and not isinstance(value, bool)
+        if target_type in (int, "int") and not (numeric and float(value).is_integer()):
+            raise ValueError
+        if target_type in (float, "float") and not numeric:
+            raise ValueError
+        if target_type in (str, "str") or (target_type == "str | None" and value is not None):
+            raise ValueError
+        return int(value) if target_type in (int, "int") else value
     if target_type in (int, "int"):
         return int(value)
     if target_type in (float, "float"):
@@ -140,7 +151,8 @@ def split_settings(settings: dict) -> tuple[TrainConfig, dict]:
             try:
                 train[key] = _coerce(value, types[key])
             except ValueError:
-                raise UserError(f"setting {key}={value!r}: expected {types[key]}") from None
+                expected = getattr(types[key], "__name__", str(types[key]))
+                raise UserError(f"setting {key}={value!r}: expected {expected}") from None
         else:
             model[key] = value
     return TrainConfig(**train), model
@@ -161,7 +173,9 @@ def read_config_file(path: str) -> dict:
     if not p.is_file():
         raise UserError(f"{p}: no such config file")
     try:
-        data = tomllib.loads(p.read_text())
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except UnicodeDecodeError:
+        raise UserError(f"{p}: not a UTF-8 text file (TOML is UTF-8)") from None
     except tomllib.TOMLDecodeError as exc:
         raise UserError(f"{p}: not valid TOML ({exc})") from None
     flat = {}
@@ -358,7 +372,13 @@ class Trainer:
         torch.nn.utils.clip_grad_norm_(self.model.parameters(), c.clip)
         self.optimizer.step()
         self.scheduler.step()
-        return float(loss.detach())
+        value = float(loss.detach())
+        if not math.isfinite(value):
+            raise UserError(
+                f"training diverged at iteration {self.iteration + 1}: the loss is {value} (try "
+                f"a lower lr than {self.config.lr:g}); {self.run_dir} keeps the last checkpoint"
+            )
+        return value
 
     def run(self, progress: bool = True) -> dict:
         c = self.config
@@ -549,7 +569,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--dataset", required=True, help="dataset name (see 'hmrsim data info')")
+    p.add_argument("--dataset", required=True, help="dataset name (see 'hmrsim data list')")
     p.add_argument("--data-dir", help="folder with the dataset's files")
     p.add_argument("--model", required=True, help=f"one of: {', '.join(models.available())}")
     p.add_argument("--config", help="TOML file of settings")
