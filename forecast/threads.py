@@ -18,6 +18,10 @@ import torch
 
 from forecast.errors import UserError
 
+# For worker processes, which inherit the environment: one thread in the libraries below torch
+# (OpenMP, OpenBLAS, MKL) too.
+ONE_THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
 CORES = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 # None: one thread per available core.
@@ -68,3 +72,19 @@ def set_for_process(threads: int | None, workload: str) -> int:
     n = resolve(threads, workload)
     torch.set_num_threads(n)
     return n
+
+
+@contextmanager
+def environment(values: dict[str, str]) -> Iterator[None]:
+    """``values`` in ``os.environ`` while worker processes start (they inherit it), then as
+    before."""
+    before = {k: os.environ.get(k) for k in values}
+    os.environ.update(values)
+    try:
+        yield
+    finally:
+        for k, v in before.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v

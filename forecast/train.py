@@ -15,11 +15,16 @@ Lie-space models see each window with the root relative to its last observed fra
 (:mod:`forecast.rootframe`, ``root=relative``): no wrap of the heading at pi, and no global
 position or heading to predict. Seeded and deterministic on CPU: ``N`` iterations, ``--resume``,
 then ``N`` more give the same weights as ``2 N`` straight.
+
+``--nproc N`` trains data-parallel on ``N`` processes of one thread each, the global batch split
+between them (:mod:`forecast.distributed`): the same steps as one process, to float rounding;
+rank 0 alone validates, logs and writes the checkpoints.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import math
@@ -32,7 +37,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from forecast import datasets, models
+from forecast import datasets, distributed, models
 from forecast.checkpoint import (
     CheckpointError,
     code_version,
@@ -41,6 +46,7 @@ from forecast.checkpoint import (
     save_tensors,
     write_json,
 )
+from forecast.cli import positive_int
 from forecast.datasets.windows import (
     SAMPLERS,
     VALIDATION_SPLITS,
@@ -191,8 +197,15 @@ def read_config_file(path: str) -> dict:
 class Trainer:
     """One training run in ``run_dir``; ``run()`` trains to ``config.iterations``."""
 
-    def __init__(self, config: TrainConfig, model_settings: dict, run_dir: Path) -> None:
+    def __init__(
+        self,
+        config: TrainConfig,
+        model_settings: dict,
+        run_dir: Path,
+        shard: distributed.Shard = distributed.SINGLE,
+    ) -> None:
         self.config = config
+        self.shard = shard
         self.run_dir = Path(run_dir)
         dataset = datasets.get(config.dataset)
         motions = dataset.sequences(config.data_dir, "train")
@@ -243,6 +256,9 @@ class Trainer:
             "windows": len(self.val_batch),
             **self.zero_velocity_losses(),
         }
+        # What the training step runs through (DDP's wrapper on several processes); validation
+        # and the checkpoints use the model itself.
+        self.trained = shard.wrap(self.model)
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.lr)
         self.scheduler = torch.optim.lr_scheduler.StepLR(
             self.optimizer, step_size=config.lr_decay_every, gamma=config.lr_decay
@@ -363,16 +379,18 @@ class Trainer:
 
     def step(self) -> float:
         c = self.config
-        batch = self._batch(self.sampler.sample(c.batch_size))
+        # Every rank draws the whole global batch, keeping the samplers in step, and trains on
+        # its share.
+        batch = self._batch(self.sampler.sample(c.batch_size)[self.shard.share(c.batch_size)])
         obs, fut = batch[:, : c.observed], batch[:, c.observed :]
-        pred = self.model(obs, c.horizon)
+        pred = self.trained(obs, c.horizon)
         loss = self.loss(pred, fut)
         self.optimizer.zero_grad(set_to_none=True)
-        loss.backward()
+        (loss * self.shard.loss_weight(c.batch_size)).backward()
         torch.nn.utils.clip_grad_norm_(self.model.parameters(), c.clip)
         self.optimizer.step()
         self.scheduler.step()
-        value = float(loss.detach())
+        value = self.shard.global_loss(loss, c.batch_size)
         if not math.isfinite(value):
             raise UserError(
                 f"training diverged at iteration {self.iteration + 1}: the loss is {value} (try "
@@ -384,24 +402,28 @@ class Trainer:
         c = self.config
         if c.threads:
             torch.set_num_threads(c.threads)
-        self.run_dir.mkdir(parents=True, exist_ok=True)
-        # Written first, so best.pt is usable as soon as it exists.
-        write_json(self.run_dir / "config.json", self._config_record())
+        main = self.shard.main
+        if main:
+            self.run_dir.mkdir(parents=True, exist_ok=True)
+            # Written first, so best.pt is usable as soon as it exists.
+            write_json(self.run_dir / "config.json", self._config_record())
         log_path = self.run_dir / "log.jsonl"
         start_iteration, started = self.iteration, time.perf_counter()
         bar = tqdm(
             total=c.iterations, initial=self.iteration, desc=f"train {c.model}",
-            disable=not progress, dynamic_ncols=True,
+            disable=not (progress and main), dynamic_ncols=True,
         )  # fmt: skip
         recent: list[float] = []
         val = self.best["val_loss"] if self.iteration else float("nan")
-        with bar, log_path.open("a") as log:
-            if not self.iteration:
+        with bar, log_path.open("a") if main else contextlib.nullcontext() as log:
+            if main and not self.iteration:
                 log.write(json.dumps({"iteration": 0, **self.validation_info}) + "\n")
             while self.iteration < c.iterations:
                 recent.append(self.step())
                 self.iteration += 1
                 bar.update(1)
+                if not main:
+                    continue  # rank 0's work: validation, the log, checkpoints
                 done = self.iteration == c.iterations
                 if self.iteration % c.val_every == 0 or done:
                     val, se = self.validate()
@@ -457,8 +479,15 @@ def mean_and_error(values: torch.Tensor) -> tuple[float, float]:
     return float(v.mean()), se
 
 
-def train(settings: dict, run_dir: str | Path, resume: bool = False, progress: bool = True) -> dict:
-    """Train from flat ``settings`` (train keys and model keys mixed) into ``run_dir``."""
+def train(
+    settings: dict,
+    run_dir: str | Path,
+    resume: bool = False,
+    progress: bool = True,
+    nproc: int | None = None,
+) -> dict:
+    """Train from flat ``settings`` (train keys and model keys mixed) into ``run_dir``; with
+    ``nproc``, on that many processes of one thread each (module docstring)."""
     config, model_settings = split_settings(settings)
     run_dir = Path(run_dir)
     if resume:
@@ -469,7 +498,23 @@ def train(settings: dict, run_dir: str | Path, resume: bool = False, progress: b
         model_settings = saved["model"]["config"]
     elif (run_dir / "last.json").exists():
         raise UserError(f"{run_dir}: already holds a run; use --resume or another --out")
-    trainer = Trainer(config, model_settings, run_dir)
+    if nproc is None:
+        return _train_rank(distributed.SINGLE, config, model_settings, run_dir, resume, progress)
+    distributed.check_nproc(nproc, config.batch_size)
+    # One thread per process (forecast.distributed); the run records what it ran with.
+    config = dataclasses.replace(config, threads=1)
+    return distributed.launch(nproc, _train_rank, config, model_settings, run_dir, resume, progress)
+
+
+def _train_rank(
+    shard: distributed.Shard,
+    config: TrainConfig,
+    model_settings: dict,
+    run_dir: Path,
+    resume: bool,
+    progress: bool,
+) -> dict:
+    trainer = Trainer(config, model_settings, run_dir, shard)
     if resume:
         trainer.resume()
     return trainer.run(progress=progress)
@@ -499,7 +544,9 @@ def _handle(args: argparse.Namespace) -> int:
     settings["model"] = args.model
     if args.data_dir:
         settings["data_dir"] = args.data_dir
-    result = train(settings, args.out, resume=args.resume, progress=not args.quiet)
+    result = train(
+        settings, args.out, resume=args.resume, progress=not args.quiet, nproc=args.nproc
+    )
     best, v = result["best"], result["validation"]
     print(
         f"trained {args.model} on {args.dataset}: {result['iterations']} iterations "
@@ -577,6 +624,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, help="run folder to write")
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--nproc", type=positive_int, metavar="N",
+        help="train data-parallel on N processes of one thread each (torch.distributed, gloo), "
+        "each on its share of the batch: the same steps as one process",
+    )  # fmt: skip
     p.set_defaults(func=_handle)
 
 

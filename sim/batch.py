@@ -17,7 +17,6 @@ import glob
 import json
 import os
 from collections.abc import Iterable, Iterator, Sequence
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,7 +24,6 @@ from forecast import rollout as rollouts
 from forecast import threads
 from forecast.errors import UserError
 
-ONE_THREAD = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 ENGINES = ("local", "ray")
 
 
@@ -90,21 +88,6 @@ def _init_worker() -> None:
 # ---------------------------------------------------------------------- engines
 
 
-@contextmanager
-def _environment(values: dict[str, str]) -> Iterator[None]:
-    """``values`` in ``os.environ`` while workers start (they inherit it), then as before."""
-    before = {k: os.environ.get(k) for k in values}
-    os.environ.update(values)
-    try:
-        yield
-    finally:
-        for k, v in before.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-
-
 def _local(jobs: list[Job], workers: int) -> Iterator[str]:
     if workers == 1:
         with threads.using(1, "score"):
@@ -116,7 +99,10 @@ def _local(jobs: list[Job], workers: int) -> Iterator[str]:
     # spawn, not fork: a forked copy of a process whose torch and OpenMP thread pools already
     # ran can deadlock; spawned workers start clean and import hmrsim once each.
     context = multiprocessing.get_context("spawn")
-    with _environment(ONE_THREAD), context.Pool(workers, initializer=_init_worker) as pool:
+    with (
+        threads.environment(threads.ONE_THREAD_ENV),
+        context.Pool(workers, initializer=_init_worker) as pool,
+    ):
         yield from pool.imap(score_job, jobs, chunksize=1)
 
 
@@ -127,7 +113,8 @@ def _ray(jobs: list[Job], workers: int, address: str | None) -> Iterator[str]:
         raise UserError("--engine ray needs Ray: pip install 'hmrsim[ray]'") from None
     started_here = not ray.is_initialized()
     if started_here:
-        ray.init(address=address, runtime_env={"env_vars": ONE_THREAD}, log_to_driver=False,
+        env = {"env_vars": threads.ONE_THREAD_ENV}
+        ray.init(address=address, runtime_env=env, log_to_driver=False,
                  include_dashboard=False, configure_logging=False)  # fmt: skip
     remote = ray.remote(num_cpus=1)(_ray_task)
     try:

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from forecast import shipped
+from forecast import shipped, threads
 from forecast.datasets import load_path
 from forecast.errors import UserError
 from forecast.rollout import Rollout
@@ -82,7 +82,7 @@ def test_ray_gives_the_same_lines(rollouts, tmp_path) -> None:
     ray = pytest.importorskip("ray")  # the `ray` extra; part of the dev set-up, so CI runs this
     local = batch.score_many(rollouts, tmp_path / "local.jsonl", workers=1)
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
-             runtime_env={"env_vars": batch.ONE_THREAD})  # fmt: skip
+             runtime_env={"env_vars": threads.ONE_THREAD_ENV})  # fmt: skip
     try:
         remote = batch.score_many(rollouts, tmp_path / "ray.jsonl", engine="ray", workers=2)
     finally:
