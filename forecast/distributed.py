@@ -27,15 +27,15 @@ import torch
 from forecast import threads
 from forecast.errors import UserError
 
-EQUIVALENCE_RTOL = 1e-5
+EQUIVALENCE_RTOL = 1e-4
 """How close ``N``-process weights must be to one process's after the same iterations: relative
-``1e-5``, with an absolute floor of ``1e-6`` for weights near zero. Float32 holds about 7 digits;
-splitting the batch changes only the order in which the per-window losses and gradients are
-summed, a rounding difference of a few units of 1e-7 per step, which Adam's normalised updates
-carry on without amplifying over the few iterations a check runs. A real fault (a share left
-out, a wrong weight, ranks stepping apart) moves weights by the learning rate, 1e-3 and more."""
+``1e-4`` plus an absolute :data:`EQUIVALENCE_ATOL` of ``1e-5``. Splitting the batch changes only
+the order in which float32 losses and gradients are summed; measured on the tiny HMR of the tests
+(6 and 30 iterations, batch 5 on 2 processes), the weights differed by at most 2.2e-6, as much as
+one process on one thread differs from one process on two. A real fault moves weights by about the
+learning rate: with the shares left unweighted the same check differed by 3.9e-3."""
 
-EQUIVALENCE_ATOL = 1e-6
+EQUIVALENCE_ATOL = 1e-5
 
 
 @dataclass(frozen=True)
