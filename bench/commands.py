@@ -11,6 +11,7 @@ BENCHMARKS = {
     "render": ("bench.render", "time to render a 50 s forecast video"),
     "api": ("bench.api", "latency of one 400 ms forecast through the Python API"),
     "threads": ("bench.threads", "each workload's default thread count against the best"),
+    "scale": ("bench.scale", "scoring on 1, 2 workers and Ray; training on 1 and 2 processes"),
 }
 
 

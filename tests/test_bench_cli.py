@@ -16,6 +16,8 @@ from sim.cli import main
         (["render", "--cores", "-1"], "--cores: must be at least 1"),
         (["render", "--size", "0x240"], "expected WIDTHxHEIGHT"),
         (["plausibility", "--windows", "0"], "--windows: must be at least 1"),
+        (["scale", "--rollouts", "0"], "--rollouts: must be at least 1"),
+        (["scale", "--seconds", "0"], "seconds must be above 0"),
     ],
 )
 def test_bad_benchmark_arguments_are_usage_errors(argv, message, capsys):
