@@ -75,3 +75,9 @@ def test_nproc_errors_are_one_line(tmp_path, capsys) -> None:
         main([*argv, "--nproc", "0"])
     assert exit_info.value.code == 2
     assert "--nproc: must be at least 1" in capsys.readouterr().err
+
+
+def test_a_diverged_run_stops_every_rank_with_one_message(tmp_path) -> None:
+    # The loss is reduced over the ranks, so all of them stop at the same step, none waits.
+    with pytest.raises(UserError, match="training diverged at iteration 2"):
+        train({**TINY, "iterations": 4, "lr": 1e30}, tmp_path / "run", progress=False, nproc=2)
