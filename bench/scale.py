@@ -1,12 +1,13 @@
 """Scale-out: rollouts scored per second on 1 and 2 worker processes and on Ray, and training
 samples per second on 1 and 2 processes, measured in one run.
 
-* Scoring: ``rollouts`` (48) forecasts of ``seconds`` (50) by the six shipped checkpoints (HMR
+* Scoring: ``rollouts`` (96) forecasts of ``seconds`` (50) by the six shipped checkpoints (HMR
   and Res-GRU of each species) from windows spread over the shipped recordings, written to a
   temporary folder once and scored, spectra and timeline included as ``hmrsim score`` does, by
   :func:`sim.batch.score_many` with 1 and 2 local workers and on a local Ray instance of 2 CPUs
-  that the benchmark starts. Each time includes starting the workers. ``identical``: Ray's JSON
-  lines are the 1-worker ones byte for byte (the 2-worker lines are compared too).
+  that the benchmark starts. Each time includes starting the workers (for Ray, the instance,
+  which starts them). ``identical``: Ray's JSON lines are the 1-worker ones byte for byte (the
+  2-worker lines are compared too).
 * Training: HMR at the mouse's paper size (hidden 100) on the seeded ``synthetic-mouse``, the
   paper's batch of 16, ``iterations`` (30) iterations through ``hmrsim train --nproc 1`` and
   ``--nproc 2``, one thread per process. Samples per second: windows trained on over the seconds
@@ -82,10 +83,14 @@ def _score_ray(paths: list[Path], out: Path) -> tuple[float, bytes]:
         import ray
     except ImportError:
         raise UserError("bench scale measures Ray too: pip install 'hmrsim[ray]'") from None
+    # Timed from the start of the local instance: Ray starts its worker processes with it, and
+    # the local pool's time includes starting its workers too.
+    started = time.perf_counter()
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
              runtime_env={"env_vars": threads.ONE_THREAD_ENV})  # fmt: skip
     try:
-        return _timed_score(paths, out, engine="ray", workers=2)
+        batch.score_many(paths, out, engine="ray", workers=2)
+        return time.perf_counter() - started, out.read_bytes()
     finally:
         ray.shutdown()
 
@@ -142,7 +147,7 @@ def training(folder: Path, iterations: int) -> dict:
     }
 
 
-def run(rollouts: int = 48, seconds: float = 50.0, iterations: int = 30) -> dict:
+def run(rollouts: int = 96, seconds: float = 50.0, iterations: int = 30) -> dict:
     load_before = os.getloadavg()
     with tempfile.TemporaryDirectory(prefix="hmrsim-scale-") as tmp:
         folder = Path(tmp)
@@ -187,8 +192,8 @@ def format_table(result: dict) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="hmrsim bench scale", description=__doc__.splitlines()[0])
-    parser.add_argument("--rollouts", type=positive_int, default=48,
-                        help="rollouts to score (default 48)")  # fmt: skip
+    parser.add_argument("--rollouts", type=positive_int, default=96,
+                        help="rollouts to score (default 96)")  # fmt: skip
     parser.add_argument("--seconds", type=seconds_arg, default=50.0,
                         help="length of each forecast (default 50)")  # fmt: skip
     parser.add_argument("--iterations", type=positive_int, default=30,
