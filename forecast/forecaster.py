@@ -23,6 +23,7 @@ from forecast.datasets.windows import Normalizer
 from forecast.errors import UserError
 from forecast.motion import Motion
 from forecast.rollout import Rollout
+from forecast.rootframe import ROOT, ball_joint_columns, from_root_frame, to_root_frame
 from forecast.shipped import checkpoint_names, checkpoint_path
 from forecast.skeleton import Skeleton
 
@@ -57,6 +58,7 @@ class Forecaster:
         method: str,
         observed: int = 50,
         source: str = "",
+        relative_root: bool = False,
     ) -> None:
         self.model = model.eval()
         self.skeleton = skeleton
@@ -66,6 +68,9 @@ class Forecaster:
         self.method = method
         self.observed = int(observed)
         self.source = source
+        # The model sees the root relative to the last observed frame (forecast.rootframe).
+        self.relative_root = bool(relative_root) and self.space == "lie"
+        self.ball_joints = ball_joint_columns(skeleton)
 
     @property
     def raw_dim(self) -> int:
@@ -94,6 +99,9 @@ class Forecaster:
             observed = config["train"].get("observed", 50)
             if isinstance(observed, bool) or not isinstance(observed, int) or observed < 1:
                 raise ValueError(f"train.observed must be a whole number >= 1, got {observed!r}")
+            root = config["train"].get("root", "absolute")
+            if root not in ("relative", "absolute"):
+                raise ValueError(f"train.root must be relative or absolute, got {root!r}")
         except (KeyError, TypeError, ValueError, AttributeError) as exc:
             raise CheckpointError(
                 f"{run_dir / 'config.json'}: incomplete or invalid ({exc})"
@@ -105,6 +113,7 @@ class Forecaster:
         return cls(
             model, skeleton, normalizer, fps=skeleton.fps, method=name,
             observed=observed, source=str(run_dir),
+            relative_root=root == "relative",
         )  # fmt: skip
 
     # ------------------------------------------------------------------ use
@@ -135,11 +144,14 @@ class Forecaster:
                 f"{x.shape[1]}"
             )
         x = x[:, -self.observed :]
-        norm = self.normalizer.normalize(x) if self.normalizer is not None else x
+        seen = to_root_frame(x, -1, self.ball_joints) if self.relative_root else x
+        norm = self.normalizer.normalize(seen) if self.normalizer is not None else seen
         with torch_threads.using(threads, "forecast"), torch.inference_mode():
             out = self.model(torch.as_tensor(norm, dtype=torch.float32), int(horizon))
         out = out.double().numpy()
         pred = self.normalizer.denormalize(out) if self.normalizer is not None else out
+        if self.relative_root:
+            pred = from_root_frame(pred, x[:, -1, ROOT], self.ball_joints)
         return pred[0] if single else pred
 
     def predict(

@@ -2,14 +2,29 @@
 
 Paper defaults (docs/design.md section 4): Adam, learning rate 1e-3 decayed x0.9 every 10k
 iterations, batch 16, gradient-norm clip 5, 50 observed -> 10 predicted frames, the chain loss.
-Validation windows come from a held-out part of the training split, never from the test split; the
-weights with the lowest validation loss are kept as ``best.pt``. Seeded and deterministic on CPU:
-``N`` iterations, ``--resume``, then ``N`` more give the same weights as ``2 N`` straight.
+
+Validation windows come from held-out training sequences drawn like the test set
+(``val_by``, default per dataset: a whole subject for fish, mouse and H3.6M, one file per action
+for CMU; see :func:`~forecast.datasets.windows.split_validation`), never from the test split:
+``val_windows`` (256) seeded windows, the same number from each held-out sequence. The validation
+loss is logged with its standard error over those windows and beside zero-velocity's, whose loss
+on training windows is logged too: their ratio says whether the held-out windows are as hard as
+the training ones. The weights with the lowest validation loss are kept as ``best.pt``.
+
+Lie-space models see each window with the root relative to its last observed frame
+(:mod:`forecast.rootframe`, ``root=relative``): no wrap of the heading at pi, and no global
+position or heading to predict. Seeded and deterministic on CPU: ``N`` iterations, ``--resume``,
+then ``N`` more give the same weights as ``2 N`` straight.
+
+``--nproc N`` trains data-parallel on ``N`` processes of one thread each, the global batch split
+between them (:mod:`forecast.distributed`): the same steps as one process, to float rounding;
+rank 0 alone validates, logs and writes the checkpoints.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import math
@@ -22,7 +37,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from forecast import datasets, models
+from forecast import datasets, distributed, models
 from forecast import threads as torch_threads
 from forecast.checkpoint import (
     CheckpointError,
@@ -33,14 +48,29 @@ from forecast.checkpoint import (
     save_tensors,
     write_json,
 )
-from forecast.datasets.windows import Normalizer, TrainSampler, split_validation
+from forecast.cli import positive_int
+from forecast.datasets.windows import (
+    SAMPLERS,
+    VALIDATION_SPLITS,
+    Normalizer,
+    TrainSampler,
+    split_validation,
+    validation_starts,
+)
 from forecast.errors import UserError
 from forecast.fileio import write_atomic
 from forecast.forecaster import model_arrays
 from forecast.losses import LOSSES, MotionLoss, bone_weights, free_joint_index
+from forecast.motion import Motion
+from forecast.rootframe import ball_joint_columns, to_root_frame
 
 # Hidden sizes of the paper for HMR, per species.
 HMR_HIDDEN = {"fish": 800, "mouse": 100}
+ROOT_FRAMES = ("relative", "absolute")
+# Training windows on which zero-velocity's reference loss is measured (seeded, fixed).
+REFERENCE_WINDOWS = 1024
+# Normalisation statistics come from training windows starting every this many frames.
+NORMALIZER_STRIDE = 5
 
 
 @dataclass
@@ -59,9 +89,12 @@ class TrainConfig:
     loss: str = "chain"
     position_weight: float = 0.0
     seed: int = 0
-    val_fraction: float = 0.1
+    sample_by: str = ""  # "": the dataset's default (Dataset.sample_by)
+    val_by: str = ""  # "": the dataset's default (Dataset.validation_by)
+    val_fraction: float = 0.1  # for val_by=tail only
     val_every: int = 250
-    val_windows: int = 64
+    val_windows: int = 256
+    root: str = "relative"
     checkpoint_every: int = 1000
     threads: int = 0  # 0: the measured default for training (forecast.threads)
 
@@ -83,6 +116,16 @@ class TrainConfig:
             raise UserError(f"setting position_weight={self.position_weight}: must be >= 0")
         if self.threads < 0:
             raise UserError(f"setting threads={self.threads}: must be >= 0 (0: the default)")
+        if self.val_by and self.val_by not in VALIDATION_SPLITS:
+            raise UserError(
+                f"setting val_by={self.val_by}: choose one of {', '.join(VALIDATION_SPLITS)}"
+            )
+        if self.sample_by and self.sample_by not in SAMPLERS:
+            raise UserError(
+                f"setting sample_by={self.sample_by}: choose one of {', '.join(SAMPLERS)}"
+            )
+        if self.root not in ROOT_FRAMES:
+            raise UserError(f"setting root={self.root}: choose one of {', '.join(ROOT_FRAMES)}")
 
 
 TRAIN_KEYS = {f.name for f in dataclasses.fields(TrainConfig)}
@@ -157,8 +200,15 @@ def read_config_file(path: str) -> dict:
 class Trainer:
     """One training run in ``run_dir``; ``run()`` trains to ``config.iterations``."""
 
-    def __init__(self, config: TrainConfig, model_settings: dict, run_dir: Path) -> None:
+    def __init__(
+        self,
+        config: TrainConfig,
+        model_settings: dict,
+        run_dir: Path,
+        shard: distributed.Shard = distributed.SINGLE,
+    ) -> None:
         self.config = config
+        self.shard = shard
         self.run_dir = Path(run_dir)
         dataset = datasets.get(config.dataset)
         motions = dataset.sequences(config.data_dir, "train")
@@ -175,10 +225,21 @@ class Trainer:
         if config.model == "hmr" and "hidden" not in model_settings:
             model_settings = {**model_settings, "hidden": HMR_HIDDEN.get(self.skeleton.name, 300)}
         self.space = model_cls.space
+        self.relative_root = self.space == "lie" and config.root == "relative"
+        self.ball_joints = ball_joint_columns(self.skeleton)
         arrays = [model_arrays(m, self.space) for m in motions]
         window = config.observed + config.horizon
-        train_arrays, val_arrays = split_validation(arrays, config.val_fraction, min_length=window)
-        self.normalizer = Normalizer.fit(train_arrays)
+        self.val_by = config.val_by or dataset.validation_by
+        labels = [validation_label(m, self.val_by) for m in motions]
+        train_arrays, val_arrays = split_validation(
+            arrays, config.val_fraction, min_length=window, by=self.val_by, labels=labels
+        )
+        held = [m.name for m, a in zip(motions, arrays, strict=True)
+                if any(a is v for v in val_arrays)]  # fmt: skip
+        self.normalizer = Normalizer.fit(
+            [self._model_frames(w).reshape(-1, w.shape[-1])
+             for w in strided_windows(train_arrays, window)]
+        )  # fmt: skip
         dim = self.normalizer.used_dim
         torch.manual_seed(config.seed)
         try:
@@ -186,11 +247,21 @@ class Trainer:
         except (TypeError, ValueError) as exc:
             raise UserError(str(exc)) from None
         self.model_settings = dataclasses.asdict(self.model.config)
-        self.sampler = TrainSampler(
-            [self.normalizer.normalize(a) for a in train_arrays], window, seed=config.seed
-        )
+        self.sample_by = config.sample_by or dataset.sample_by
+        self.sampler = TrainSampler(train_arrays, window, seed=config.seed, by=self.sample_by)
         self.val_batch = self._validation_batch(val_arrays, window)
         self.loss = self._make_loss()
+        reference = TrainSampler(train_arrays, window, seed=config.seed + 2, by=self.sample_by)
+        self.reference_batch = self._batch(reference.sample(REFERENCE_WINDOWS))
+        self.validation_info = {
+            "by": self.val_by,
+            "held_out": held,
+            "windows": len(self.val_batch),
+            **self.zero_velocity_losses(),
+        }
+        # What the training step runs through (DDP's wrapper on several processes); validation
+        # and the checkpoints use the model itself.
+        self.trained = shard.wrap(self.model)
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.lr)
         self.scheduler = torch.optim.lr_scheduler.StepLR(
             self.optimizer, step_size=config.lr_decay_every, gamma=config.lr_decay
@@ -208,21 +279,51 @@ class Trainer:
         joint = free_joint_index(self.skeleton)[self.normalizer.used]
         return MotionLoss("chain", joint, bone_weights(self.skeleton))
 
+    def _model_frames(self, windows: np.ndarray) -> np.ndarray:
+        """Raw ``(..., window, D)`` windows as the model sees them, before normalisation."""
+        if self.relative_root:
+            return to_root_frame(windows, self.config.observed - 1, self.ball_joints)
+        return windows
+
+    def _batch(self, windows: np.ndarray) -> torch.Tensor:
+        frames = self.normalizer.normalize(self._model_frames(windows))
+        return torch.as_tensor(frames, dtype=torch.float32)
+
     def _validation_batch(self, arrays: list[np.ndarray], window: int) -> torch.Tensor:
-        """Fixed validation windows, evenly spaced over the held-out frames (seeded, reused)."""
-        rng = np.random.default_rng(self.config.seed + 1)
-        starts = [(i, s) for i, a in enumerate(arrays) for s in range(0, len(a) - window + 1)]
-        if not starts:
+        """Fixed validation windows from the held-out sequences (seeded, reused)."""
+        if not any(len(a) >= window for a in arrays):
             raise UserError(
-                f"dataset {self.config.dataset!r}: held-out training frames too short for "
-                f"{window}-frame validation windows (lower val_fraction or the window)"
+                f"dataset {self.config.dataset!r}: no held-out sequence (val_by={self.val_by}) "
+                f"holds a {window}-frame validation window"
             )
-        pick = rng.choice(
-            len(starts), size=min(self.config.val_windows, len(starts)), replace=False
-        )
-        chosen = [starts[k] for k in sorted(pick)]
-        batch = [self.normalizer.normalize(arrays[i][s : s + window]) for i, s in chosen]
-        return torch.as_tensor(np.stack(batch), dtype=torch.float32)
+        lengths = [len(a) for a in arrays]
+        chosen = validation_starts(lengths, window, self.config.val_windows, self.config.seed + 1)
+        return self._batch(np.stack([arrays[i][s : s + window] for i, s in chosen]))
+
+    def _losses(self, batch: torch.Tensor, zero_velocity: bool = False) -> torch.Tensor:
+        """``(B,)`` loss of each window of ``batch``: the model's, or zero-velocity's."""
+        split = self.config.observed
+        obs, fut = batch[:, :split], batch[:, split:]
+        if zero_velocity:
+            pred = obs[:, -1:].expand_as(fut)
+        else:
+            self.model.eval()
+            with torch.no_grad():
+                pred = self.model(obs, fut.shape[1])
+            self.model.train()
+        with torch.no_grad():
+            return self.loss.per_window(pred, fut).double()
+
+    def zero_velocity_losses(self) -> dict:
+        """Zero-velocity's loss on the validation and on training windows, and their ratio."""
+        val = mean_and_error(self._losses(self.val_batch, zero_velocity=True))
+        train = float(self._losses(self.reference_batch, zero_velocity=True).mean())
+        return {
+            "zero_velocity_val_loss": val[0],
+            "zero_velocity_val_se": val[1],
+            "zero_velocity_train_loss": train,
+            "zero_velocity_ratio": val[0] / train,
+        }
 
     # ------------------------------------------------------------------ state
 
@@ -235,6 +336,7 @@ class Trainer:
             "space": self.space,
             "dim": self.normalizer.used_dim,
             "dataset": self.dataset_info,
+            "validation": self.validation_info,
             "hmrsim_version": code_version(),
         }
 
@@ -278,8 +380,9 @@ class Trainer:
             torch.set_rng_state(data["torch_rng"])
             self.sampler.load_state_dict(state["sampler"])
             self.iteration = int(state["iteration"])
-            self.best = {"iteration": int(state["best"]["iteration"]),
-                         "val_loss": float(state["best"]["val_loss"])}  # fmt: skip
+            best = dict(state["best"])
+            best["iteration"], best["val_loss"] = int(best["iteration"]), float(best["val_loss"])
+            self.best = best
         except CheckpointError:
             raise
         except (KeyError, TypeError, ValueError, RuntimeError, IndexError) as exc:
@@ -290,28 +393,24 @@ class Trainer:
 
     # ------------------------------------------------------------------ loop
 
-    def validate(self) -> float:
-        self.model.eval()
-        with torch.no_grad():
-            split = self.config.observed
-            obs, fut = self.val_batch[:, :split], self.val_batch[:, split:]
-            pred = self.model(obs, fut.shape[1])
-            value = float(self.loss(pred, fut))
-        self.model.train()
-        return value
+    def validate(self) -> tuple[float, float]:
+        """The validation loss and its standard error over the validation windows."""
+        return mean_and_error(self._losses(self.val_batch))
 
     def step(self) -> float:
         c = self.config
-        batch = torch.as_tensor(self.sampler.sample(c.batch_size), dtype=torch.float32)
+        # Every rank draws the whole global batch, keeping the samplers in step, and trains on
+        # its share.
+        batch = self._batch(self.sampler.sample(c.batch_size)[self.shard.share(c.batch_size)])
         obs, fut = batch[:, : c.observed], batch[:, c.observed :]
-        pred = self.model(obs, c.horizon)
+        pred = self.trained(obs, c.horizon)
         loss = self.loss(pred, fut)
         self.optimizer.zero_grad(set_to_none=True)
-        loss.backward()
+        (loss * self.shard.loss_weight(c.batch_size)).backward()
         torch.nn.utils.clip_grad_norm_(self.model.parameters(), c.clip)
         self.optimizer.step()
         self.scheduler.step()
-        value = float(loss.detach())
+        value = self.shard.global_loss(loss, c.batch_size)
         if not math.isfinite(value):
             raise UserError(
                 f"training diverged at iteration {self.iteration + 1}: the loss is {value} (try "
@@ -322,34 +421,42 @@ class Trainer:
     def run(self, progress: bool = True) -> dict:
         c = self.config
         torch_threads.set_for_process(c.threads or None, "train")
-        self.run_dir.mkdir(parents=True, exist_ok=True)
-        # Written first, so best.pt is usable as soon as it exists.
-        write_json(self.run_dir / "config.json", self._config_record())
+        main = self.shard.main
+        if main:
+            self.run_dir.mkdir(parents=True, exist_ok=True)
+            # Written first, so best.pt is usable as soon as it exists.
+            write_json(self.run_dir / "config.json", self._config_record())
         log_path = self.run_dir / "log.jsonl"
-        _keep_log_until(log_path, self.iteration)  # what a killed run logged past its checkpoint
+        if main:  # drop what a killed run logged past its checkpoint (all of it, if it had none)
+            _keep_log_until(log_path, self.iteration if self.iteration else -1)
         start_iteration, started = self.iteration, time.perf_counter()
         bar = tqdm(
             total=c.iterations, initial=self.iteration, desc=f"train {c.model}",
-            disable=not progress, dynamic_ncols=True,
+            disable=not (progress and main), dynamic_ncols=True,
         )  # fmt: skip
         recent: list[float] = []
         val = self.best["val_loss"] if self.iteration else float("nan")
-        with bar, log_path.open("a") as log:
+        with bar, log_path.open("a") if main else contextlib.nullcontext() as log:
+            if main and not self.iteration:
+                log.write(json.dumps({"iteration": 0, **self.validation_info}) + "\n")
             while self.iteration < c.iterations:
                 recent.append(self.step())
                 self.iteration += 1
                 bar.update(1)
+                if not main:
+                    continue  # rank 0's work: validation, the log, checkpoints
                 done = self.iteration == c.iterations
                 if self.iteration % c.val_every == 0 or done:
-                    val = self.validate()
+                    val, se = self.validate()
                     if val < self.best["val_loss"]:
-                        self.best = {"iteration": self.iteration, "val_loss": val}
+                        self.best = {"iteration": self.iteration, "val_loss": val, "val_se": se}
                         save_tensors(self.run_dir / "best.pt", {"model": self.model.state_dict()})
                         write_json(self.run_dir / "best.json", self.best)
                     record = {
                         "iteration": self.iteration,
                         "loss": float(np.mean(recent)),
                         "val_loss": val,
+                        "val_se": se,
                         "lr": self.scheduler.get_last_lr()[0],
                         "seconds": time.perf_counter() - started,
                     }
@@ -365,12 +472,43 @@ class Trainer:
             "trained_iterations": self.iteration - start_iteration,
             "seconds": elapsed,
             "best": self.best,
+            "validation": self.validation_info,
             "run_dir": str(self.run_dir),
         }
 
 
-def train(settings: dict, run_dir: str | Path, resume: bool = False, progress: bool = True) -> dict:
-    """Train from flat ``settings`` (train keys and model keys mixed) into ``run_dir``."""
+def validation_label(motion: Motion, by: str) -> str:
+    """What ``val_by`` groups a training sequence by: its subject (its own name when the data
+    name none) or its action."""
+    if by == "action":
+        return str(motion.meta.get("action", motion.name))
+    return str(motion.meta.get("subject", motion.name))
+
+
+def strided_windows(arrays: list[np.ndarray], window: int) -> list[np.ndarray]:
+    """``(n, window, D)`` training windows starting every :data:`NORMALIZER_STRIDE` frames, one
+    array per sequence that holds a window."""
+    return [np.stack([a[s : s + window] for s in range(0, len(a) - window + 1, NORMALIZER_STRIDE)])
+            for a in arrays if len(a) >= window]  # fmt: skip
+
+
+def mean_and_error(values: torch.Tensor) -> tuple[float, float]:
+    """Mean and standard error of the mean of ``(n,)`` per-window values (windows taken as
+    independent; overlapping windows make the true error somewhat larger)."""
+    v = values.double()
+    se = float(v.std(unbiased=True) / np.sqrt(len(v))) if len(v) > 1 else float("nan")
+    return float(v.mean()), se
+
+
+def train(
+    settings: dict,
+    run_dir: str | Path,
+    resume: bool = False,
+    progress: bool = True,
+    nproc: int | None = None,
+) -> dict:
+    """Train from flat ``settings`` (train keys and model keys mixed) into ``run_dir``; with
+    ``nproc``, on that many processes of one thread each (module docstring)."""
     config, model_settings = split_settings(settings)
     run_dir = Path(run_dir)
     if resume:
@@ -384,11 +522,33 @@ def train(settings: dict, run_dir: str | Path, resume: bool = False, progress: b
             raise CheckpointError(f"{run_dir / 'config.json'}: incomplete ({exc})") from None
     elif (run_dir / "last.pt").exists() or (run_dir / "last.json").exists():
         raise UserError(f"{run_dir}: already holds a run; use --resume or another --out")
-    trainer = Trainer(config, model_settings, run_dir)  # checks every setting; writes nothing
-    with RunLock(run_dir):
-        if resume:
-            trainer.resume()
-        return trainer.run(progress=progress)
+    if nproc is None:
+        trainer = Trainer(config, model_settings, run_dir)  # checks every setting; writes nothing
+        with RunLock(run_dir):
+            return _resume_and_run(trainer, resume, progress)
+    distributed.check_nproc(nproc, config.batch_size)
+    # One thread per process (forecast.distributed); the run records what it ran with.
+    config = dataclasses.replace(config, threads=1)
+    with RunLock(run_dir):  # held by the launcher for all its ranks
+        return distributed.launch(nproc, _train_rank, config, model_settings, run_dir, resume,
+                                  progress)  # fmt: skip
+
+
+def _resume_and_run(trainer: Trainer, resume: bool, progress: bool) -> dict:
+    if resume:
+        trainer.resume()
+    return trainer.run(progress=progress)
+
+
+def _train_rank(
+    shard: distributed.Shard,
+    config: TrainConfig,
+    model_settings: dict,
+    run_dir: Path,
+    resume: bool,
+    progress: bool,
+) -> dict:
+    return _resume_and_run(Trainer(config, model_settings, run_dir, shard), resume, progress)
 
 
 def _keep_log_until(path: Path, iteration: int) -> None:
@@ -417,7 +577,7 @@ def validation_loss(run_dir: str | Path, data_dir: str | None = None, which: str
     config, _ = split_settings(settings)
     trainer = Trainer(config, saved["model"]["config"], run_dir)
     trainer.model.load_state_dict(load_tensors(run_dir / f"{which}.pt")["model"])
-    return trainer.validate()
+    return trainer.validate()[0]
 
 
 # ---------------------------------------------------------------------- CLI
@@ -430,25 +590,64 @@ def _handle(args: argparse.Namespace) -> int:
     settings["model"] = args.model
     if args.data_dir:
         settings["data_dir"] = args.data_dir
-    result = train(settings, args.out, resume=args.resume, progress=not args.quiet)
-    best = result["best"]
+    result = train(
+        settings, args.out, resume=args.resume, progress=not args.quiet, nproc=args.nproc
+    )
+    best, v = result["best"], result["validation"]
     print(
         f"trained {args.model} on {args.dataset}: {result['iterations']} iterations "
         f"({result['trained_iterations']} in this run, {result['seconds']:.1f} s); best "
-        f"validation loss {best['val_loss']:.5f} at iteration {best['iteration']}; "
-        f"run in {args.out}"
+        f"validation loss {best['val_loss']:.5f} +- {best.get('val_se', float('nan')):.5f} at "
+        f"iteration {best['iteration']}; zero-velocity {v['zero_velocity_val_loss']:.5f} +- "
+        f"{v['zero_velocity_val_se']:.5f} on the {v['windows']} validation windows (held out "
+        f"by {v['by']}: {', '.join(v['held_out'])}), {v['zero_velocity_train_loss']:.5f} on "
+        f"training windows (ratio {v['zero_velocity_ratio']:.2f}); run in {args.out}"
     )
     return 0
 
 
+def _handle_curves(args: argparse.Namespace) -> int:
+    from forecast.plots import plot_validation
+
+    curves, held = {}, set()
+    for item in args.runs:
+        label, sep, folder = item.partition("=")
+        run = Path(folder if sep else item)
+        config = read_json(run / "config.json")
+        if "validation" not in config:
+            raise UserError(f"{run}: the run records no validation windows (an older run)")
+        records = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
+        curves[label if sep else config["model"]["name"]] = (records, config["validation"])
+        v = config["validation"]
+        held.add(f"{config['train']['dataset']}, {v['windows']} windows held out by {v['by']}")
+    if len(held) != 1:
+        raise UserError(f"runs validated on different windows: {'; '.join(sorted(held))}")
+    plot_validation(curves, held.pop(), Path(args.out))
+    print(f"wrote {args.out}")
+    return 0
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
+    c = subparsers.add_parser(
+        "curves",
+        help="plot training runs' validation loss beside zero-velocity's",
+        description="Validation loss (+- standard error) against iterations for runs validated "
+        "on the same windows, with zero-velocity's loss on them as a band (PNG).",
+    )
+    c.add_argument("--runs", nargs="+", required=True, metavar="RUN",
+                   help="run folders, or NAME=RUN_DIR")  # fmt: skip
+    c.add_argument("--out", required=True, help="PNG to write")
+    c.set_defaults(func=_handle_curves)
     p = subparsers.add_parser(
         "train",
         help="train a forecaster on a dataset's training split",
         description=(
             "Train a forecasting model. Paper defaults: Adam 1e-3 x0.9 every 10k iterations, "
             "batch 16, gradient clip 5, 50 observed -> 10 predicted frames, chain loss. "
-            "Validation windows come from held-out training frames; best.pt keeps the best."
+            "Validation windows (val_windows, 256) come from held-out training sequences "
+            "(val_by: subject, action or tail; default per dataset), reported beside "
+            "zero-velocity's; best.pt keeps the best. root=relative (default) shows Lie-space "
+            "models the root relative to the last observed frame."
         ),
         epilog=(
             "examples:\n"
@@ -471,6 +670,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, help="run folder to write")
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--nproc", type=positive_int, metavar="N",
+        help="train data-parallel on N processes of one thread each (torch.distributed, gloo), "
+        "each on its share of the batch: the same steps as one process",
+    )  # fmt: skip
     p.set_defaults(func=_handle)
 
 
