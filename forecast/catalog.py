@@ -50,7 +50,7 @@ def describe(name: str) -> Entry:
         parameters=sum(t.numel() for t in state.values() if hasattr(t, "numel")),
         iteration=best.get("iteration"),
         val_loss=best.get("val_loss"),
-        zero_velocity_val_loss=best.get("zero_velocity_val_loss"),
+        zero_velocity_val_loss=config.get("validation", {}).get("zero_velocity_val_loss"),
     )
 
 

@@ -28,8 +28,9 @@ def test_entries_match_the_run_folders(capsys) -> None:
         assert e["val_loss"] == best["val_loss"]
         state = load_tensors(run / "best.pt")["model"]
         assert e["parameters"] == sum(t.numel() for t in state.values())
-        if e["zero_velocity_val_loss"]:
-            assert e["versus_zero_velocity"] == e["val_loss"] / e["zero_velocity_val_loss"]
+        zero_velocity = config["validation"]["zero_velocity_val_loss"]
+        assert e["zero_velocity_val_loss"] == zero_velocity
+        assert e["versus_zero_velocity"] == e["val_loss"] / zero_velocity
 
 
 def test_markdown_table_has_a_row_per_checkpoint() -> None:

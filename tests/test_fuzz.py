@@ -234,6 +234,13 @@ def _damaged_archives() -> list[Case]:
     return cases
 
 
+def _zero(path: Path, count: int) -> Path:
+    data = bytearray(path.read_bytes())
+    middle = len(data) // 2
+    data[middle : middle + count] = bytes(count)
+    return _write(path, bytes(data))
+
+
 def _write(path: Path, data: bytes) -> Path:
     path.write_bytes(data)
     return path
@@ -346,6 +353,9 @@ def _run_folder_cases() -> list[Case]:
         "no model weights": weights(lambda d: d.pop("model")),
         "truncated weights": lambda run: _write(run / "best.pt", b"PK\x03\x04" + bytes(995)),
         "garbage weights": lambda run: _write(run / "best.pt", b"garbage" * 10),
+        "200 bytes of the weights zeroed": lambda run: _zero(run / "best.pt", 200),
+        "a digit of the config changed": lambda run: _write(run / "config.json", (
+            run / "config.json").read_bytes().replace(b'"observed": 50', b'"observed": 51')),
     }  # fmt: skip
     return [Case(f"run folder: {label}", damaged(edit)) for label, edit in edits.items()]
 
