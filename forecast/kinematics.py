@@ -292,20 +292,20 @@ def positions_to_lie(positions: Array, skeleton: Skeleton, up: np.ndarray | None
     positions cannot show are set to their rest value); bone lengths are the skeleton's.
 
     A root whose frame one bone sets (the fish and mouse chains) cannot show its roll about
-    that bone either. The least rotation from the rest direction would leave the roll at rest,
-    but that rotation flips by up to pi in one frame whenever the bone passes the direction
-    opposite its rest one (every time an animal's heading passes pi), turning every bone's
-    parameters with it. Its roll is instead held level with the world's z axis (yaw and pitch
-    from the rest direction, no roll), which is continuous unless the bone points along z: the
-    tracks' cameras look along z at animals moving across the image (the mouse's first bone
-    comes within 23 deg of it when rearing, the fish's within 57 deg). ``up`` (e.g.
-    :func:`floor_normal`) replaces the z axis as the reference of the roll."""
+    that bone either. The least rotation from the rest direction leaves the roll at rest, but
+    it flips by up to pi in one frame whenever the bone passes the direction opposite its rest
+    one (every time an animal's heading passes pi), turning every bone's parameters with it.
+    Given ``up`` (e.g. :func:`floor_normal`; what :attr:`Motion.lie` passes), the roll is held
+    level with it instead (yaw and pitch about ``up``, no roll), which is continuous unless the
+    bone points along ``up``: the tracks' cameras look down at animals moving across the image
+    (the mouse's first bone comes within 23 deg of the world's z axis when rearing, the fish's
+    within 57 deg)."""
     x = positions
     _check(x, (skeleton.num_joints, 3), "joint positions", skeleton)
     bone_t = _const(skeleton, "bone_t", x)
     rest = _const(skeleton, "rest_rotation", x)
     world = torch.eye(3, dtype=x.dtype).expand(*x.shape[:-2], 3, 3)
-    upward = torch.as_tensor(np.asarray(up if up is not None else (0.0, 0.0, 1.0)), dtype=x.dtype)
+    upward = None if up is None else torch.as_tensor(np.asarray(up), dtype=x.dtype)
     frames: list[torch.Tensor] = []
     relative: list[torch.Tensor] = []
     for j, (how, kids, vectors) in enumerate(_frame_plan(skeleton)):
@@ -320,7 +320,7 @@ def positions_to_lie(positions: Array, skeleton: Skeleton, up: np.ndarray | None
             a = a / torch.linalg.vector_norm(a, dim=-1, keepdim=True)
             if how == "kabsch":
                 R = _kabsch(a, d)
-            elif j == 0:
+            elif j == 0 and upward is not None:
                 R = _upright_rotation_torch(rest[j] @ a[0], d[..., 0, :], upward) @ rest[j]
             else:
                 u = rest[j] @ a[0]

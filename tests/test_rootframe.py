@@ -89,7 +89,7 @@ def test_a_chain_turning_through_pi_keeps_its_root_frame_continuous():
         lie.so3_exp(heading[:, None] * [0.0, 0.0, 1.0]) @ lie.so3_exp(pitch[:, None] * [0, 1, 0])
     )
     positions = kinematics.lie_to_positions(kinematics.unpack(kinematics.pack(G, sk), sk), sk)
-    fitted = kinematics.positions_to_lie(positions, sk)
+    fitted = kinematics.positions_to_lie(positions, sk, np.array([0.0, 0.0, 1.0]))
     np.testing.assert_allclose(kinematics.lie_to_positions(fitted, sk), positions, atol=1e-6)
     steps = _rotation_steps(lie.so3_exp(fitted[:, 0, :3]))
     turn = _direction_steps(positions[:, :2], S.chain("one", [1.0]))[0]
