@@ -155,7 +155,7 @@
   </keyframe>
   <custom>
     <numeric name="hmrsim_model_version" data="1"/>
-    <numeric name="up" data="-0.048719992566162974 -0.13918676318898227 0.98906693771318"/>
+    <numeric name="up" data="-0.04871999256616289 -0.13918676318898238 0.98906693771318"/>
     <numeric name="floor" data="-25252.782025380227"/>
     <numeric name="size" data="1731.3200000000004"/>
     <numeric name="meters_per_unit" data="0"/>

@@ -5,7 +5,7 @@
   <!-- Reference motion: mouse train split, 6618 frames (S1.txt, S3.txt, S4.txt). -->
   <compiler angle="radian" autolimits="true"/>
   <!-- Gravity along -up, in skeleton units per s^2 (1 unit = 0.001 m). -->
-  <option gravity="-211.95048337444527 -89.07492600633358 -9807.305575444987"/>
+  <option gravity="-211.95048337444487 -89.07492600633412 -9807.305575444987"/>
   <visual>
     <global offwidth="1280" offheight="720"/>
     <quality shadowsize="4096"/>
@@ -59,7 +59,7 @@
   </keyframe>
   <custom>
     <numeric name="hmrsim_model_version" data="1"/>
-    <numeric name="up" data="0.021605553860799723 0.009080012844682323 0.9997253389852179"/>
+    <numeric name="up" data="0.02160555386079968 0.009080012844682378 0.9997253389852179"/>
     <numeric name="floor" data="-872.3657414877977"/>
     <numeric name="size" data="52.833"/>
     <numeric name="meters_per_unit" data="0.001"/>
