@@ -100,7 +100,8 @@ def run(repeats: int = 3, workloads: list[str] | None = None) -> dict:
     for name in workloads or list(WORKLOADS):
         kind, setup = WORKLOADS[name]
         fn = setup()
-        default = torch_threads.default(kind)
+        # A command resolves its default on the machine as it finds it: without this run's load.
+        default = torch_threads.default(kind, load=load_before)
         seconds = {n: _median_seconds(fn, n, repeats) for n in range(1, torch_threads.CORES + 1)}
         best = min(seconds, key=seconds.get)
         results[name] = {

@@ -72,7 +72,7 @@ def add_threads_option(parser: argparse.ArgumentParser, workload: str, also: str
     """``--threads N``: torch's intra-op threads for the whole command, ``workload``'s measured
     default otherwise; :func:`sim.cli.main` applies it before the command runs."""
     n = threads.DEFAULTS[workload]
-    shown = "one per core" if n is None else str(n)
+    shown = {None: "one per core", threads.IDLE: "one per idle core"}.get(n, str(n))
     parser.add_argument(
         "--threads", type=positive_int, default=None, metavar="N",
         help=f"torch intra-op threads{also} (default {shown}: the measured best for {workload} "

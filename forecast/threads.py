@@ -10,6 +10,7 @@ command takes ``--threads`` and the Python API ``threads=``.
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -24,8 +25,9 @@ ONE_THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_
 
 CORES = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
-# None: one thread per available core.
-DEFAULTS: dict[str, int | None] = {
+# None: one thread per available core; IDLE: one per core that other work leaves idle.
+IDLE = "idle"
+DEFAULTS: dict[str, int | str | None] = {
     "forecast": 1,  # batch-1 recurrent inference (predict, the API, demo, render's forecasts)
     "score": 1,  # MuJoCo and small numpy arrays; torch only in the kinematics (one thread anyway)
     "render": 1,  # driving the model; Mesa's rasterizer has its own threads (LP_NUM_THREADS)
@@ -33,18 +35,32 @@ DEFAULTS: dict[str, int | None] = {
     # 1.6x faster than one at a load average of 1.6; on a machine whose cores are all busy one
     # thread is faster, so pass --threads 1 there).
     "evaluate": None,
-    # Batches of 16 windows, forward and backward: one thread trained the shipped CMU HMR size
-    # 6.5x faster than two at a load average of 1.6 to 3.5.
-    "train": 1,
+    # Batches of 16 windows, forward and backward: at the shipped CMU HMR size two threads
+    # trained 1.55x faster than one on an idle machine and 6.5x slower at a load average of 1.6
+    # to 3.5, when a second thread waits for a core another process holds.
+    "train": IDLE,
 }
 
 
-def default(workload: str) -> int:
-    """The default thread count of ``workload`` on this machine."""
+def idle_cores(load: float | None = None) -> int:
+    """Cores that other work leaves idle: the cores less the whole part of the 1-minute load
+    average (``load``, default: now), at least one."""
+    if load is None:
+        try:
+            load = os.getloadavg()[0]
+        except OSError:  # no load average on this system
+            return CORES
+    return max(1, min(CORES, CORES - math.floor(load)))
+
+
+def default(workload: str, load: float | None = None) -> int:
+    """The default thread count of ``workload`` on this machine (``load``: see idle_cores)."""
     if workload not in DEFAULTS:
         raise ValueError(f"unknown workload {workload!r} (known: {', '.join(DEFAULTS)})")
     n = DEFAULTS[workload]
-    return CORES if n is None else n
+    if n == IDLE:
+        return idle_cores(load)
+    return CORES if n is None else int(n)
 
 
 def resolve(threads: int | None, workload: str) -> int:

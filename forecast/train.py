@@ -420,7 +420,9 @@ class Trainer:
 
     def run(self, progress: bool = True) -> dict:
         c = self.config
-        torch_threads.set_for_process(c.threads or None, "train")
+        # The count is recorded, so that a resumed run computes with the same one.
+        c = self.config = dataclasses.replace(c, threads=torch_threads.set_for_process(
+            c.threads or None, "train"))  # fmt: skip
         main = self.shard.main
         if main:
             self.run_dir.mkdir(parents=True, exist_ok=True)

@@ -17,7 +17,7 @@ from forecast.train import train
 SETTINGS = {
     "dataset": "synthetic-mouse", "model": "res_gru", "hidden": 16, "iterations": 6,
     "batch_size": 4, "observed": 10, "horizon": 5, "val_every": 2, "checkpoint_every": 2,
-    "val_windows": 4, "seed": 3,
+    "val_windows": 4, "seed": 3, "threads": 1,
 }  # fmt: skip
 
 

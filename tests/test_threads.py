@@ -13,10 +13,13 @@ from forecast.forecaster import Forecaster
 from sim.cli import main
 
 
-def test_defaults_are_one_thread_except_batched_evaluation() -> None:
-    for workload in ("forecast", "score", "render", "train"):
+def test_defaults() -> None:
+    for workload in ("forecast", "score", "render"):
         assert threads.default(workload) == 1
     assert threads.default("evaluate") == threads.CORES
+    assert threads.default("train", load=0.2) == threads.CORES
+    assert threads.default("train", load=threads.CORES + 3.0) == 1
+    assert threads.idle_cores(1.5) == max(1, threads.CORES - 1)
     with pytest.raises(ValueError, match="unknown workload"):
         threads.default("nope")
 

@@ -13,6 +13,7 @@ from forecast.train import train
 from sim.cli import main
 
 TINY = {
+    "threads": 1,  # the same count in every run that is compared with another
     "dataset": "synthetic-mouse",
     "model": "hmr",
     "hidden": 8,
