@@ -86,9 +86,16 @@ def to_root_frame(
     out = frames.copy()
     out[..., 0:3] = unwrap_rotvecs(lie.so3_log(R_rel), ref)
     out[..., 3:6] = t_rel
-    for c in ball_joints:
-        out[..., c : c + 3] = unwrap_rotvecs(out[..., c : c + 3], ref)
+    if ball_joints:
+        cols = _columns(ball_joints)  # every ball joint at once: (..., T, J, 3) -> (..., J, T, 3)
+        joints = np.moveaxis(out[..., cols], -3, -2)
+        out[..., cols] = np.moveaxis(unwrap_rotvecs(joints, ref), -2, -3)
     return out
+
+
+def _columns(ball_joints: tuple[int, ...]) -> np.ndarray:
+    """``(J, 3)`` indices of the ball joints' rotation vectors in the free vector."""
+    return np.asarray(ball_joints)[:, None] + np.arange(3)
 
 
 def from_root_frame(
@@ -105,6 +112,7 @@ def from_root_frame(
     E[..., :3, :3], E[..., :3, 3], E[..., 3, 3] = R, t, 1.0
     out = frames.copy()
     out[..., ROOT] = lie.se3_log(E)
-    for c in ball_joints:
-        out[..., c : c + 3] = lie.so3_log(lie.so3_exp(out[..., c : c + 3]))
+    if ball_joints:
+        cols = _columns(ball_joints)
+        out[..., cols] = lie.so3_log(lie.so3_exp(out[..., cols]))
     return out
