@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -43,6 +42,7 @@ from tqdm import tqdm
 
 from forecast import cli as limits
 from forecast.errors import UserError
+from forecast.fileio import temporary_beside
 from forecast.rollout import Rollout
 from sim import drive, framing, overlay, poses, shapes
 from sim.offscreen import open_renderer
@@ -321,7 +321,7 @@ def render(
     fps = plan.fps
 
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=ext)
+    fd, tmp_name = temporary_beside(path, ext)
     os.close(fd)
     tmp = Path(tmp_name)
     renderer = writer = None
