@@ -221,6 +221,11 @@ def test_an_output_path_the_system_refuses_is_one_clear_error(tmp_path, capsys):
         assert err.count("\n") == 0 and err.startswith("hmrsim: error:"), err
     assert str(tmp_path) in err and "directory" in err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file"]  # no temporary left behind
+    # A folder where no file can be made (Linux's /proc): the message names the output asked
+    # for, not the temporary file it would be written through.
+    assert main(["predict", "--model", "zero_velocity", "--input", source, "--seconds", "1",
+                 "-o", "/proc/r.npz"]) == 2  # fmt: skip
+    assert "hmrsim: error: /proc/r.npz:" in capsys.readouterr().err
 
 
 def test_a_tiny_model_learns_to_beat_zero_velocity_on_held_out_windows(tmp_path):
