@@ -27,10 +27,7 @@ def plot_errors(reports: list[dict], path: Path) -> Path:
         )
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    fig.tight_layout()
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=110)
-    return write_atomic(path, buffer.getvalue())
+    return save_png(fig, path)
 
 
 def plot_validation(curves: dict[str, tuple[list[dict], dict]], title: str, path: Path) -> Path:
@@ -59,7 +56,12 @@ def plot_validation(curves: dict[str, tuple[list[dict], dict]], title: str, path
     ax.set_title(title, fontsize=9)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
+    return save_png(fig, path)
+
+
+def save_png(fig: Figure, path: Path, dpi: int = 110) -> Path:
+    """Lay ``fig`` out and write it as a PNG, atomically."""
     fig.tight_layout()
     buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=110)
+    fig.savefig(buffer, format="png", dpi=dpi)
     return write_atomic(path, buffer.getvalue())

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import io
 from pathlib import Path
 
 from matplotlib.figure import Figure
 
-from forecast.rollout import write_atomic
+from forecast.plots import save_png
 from sim.report import Report
 
 
@@ -40,7 +39,4 @@ def plot_timeline(report: Report, path: str | Path) -> Path:
         ax.grid(alpha=0.3)
     axes[1 if terms else 0].legend(fontsize=7, loc="upper right")
     axes[-1].set_xlabel("second of the forecast")
-    fig.tight_layout()
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=100)
-    return write_atomic(path, buffer.getvalue())
+    return save_png(fig, path, dpi=100)

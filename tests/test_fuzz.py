@@ -25,7 +25,6 @@ import torch
 from forecast import shipped
 from forecast.datasets import load_path
 from forecast.datasets.npz import save_npz
-from forecast.rollout import Rollout
 from sim.cli import main
 
 CASE_TIMEOUT_S = 60
@@ -42,16 +41,12 @@ def _mouse():
 
 
 def _rollout_arrays() -> dict[str, np.ndarray]:
+    """The fields of a valid Rollout file (every field present, a root included)."""
     m = _mouse()
-    r = Rollout(m.skeleton, 25.0, m.free[:50], m.free[50:80], "zv", ground_truth=m.free[50:80],
-                root=np.zeros((80, 3)))  # fmt: skip
-    return {k: np.asarray(v) for k, v in r_arrays(r).items()}
-
-
-def r_arrays(r: Rollout) -> dict:
-    return {"format_version": 1, "skeleton": r.skeleton.name, "fps": r.fps, "space": r.space,
-            "observed": r.observed, "predicted": r.predicted, "method": r.method,
-            "ground_truth": r.ground_truth, "root": r.root}  # fmt: skip
+    return {"format_version": np.array(1), "skeleton": np.array(m.skeleton.name),
+            "fps": np.array(25.0), "space": np.array("lie"), "observed": m.free[:50],
+            "predicted": m.free[50:80], "method": np.array("zv"),
+            "ground_truth": m.free[50:80], "root": np.zeros((80, 3))}  # fmt: skip
 
 
 def _data_arrays() -> dict[str, np.ndarray]:
@@ -395,3 +390,14 @@ def test_malformed_input_is_one_clear_error(case: Case, tmp_path: Path, capsys) 
     out = tmp_path / "out"
     left = sorted(p.name for p in out.rglob("*")) if out.exists() else []
     assert left == [], f"left behind: {left}"
+
+
+def test_the_files_mutated_are_valid(tmp_path: Path, capsys) -> None:
+    """Every case is one mutation away from a file that scores, converts and forecasts cleanly."""
+    rollout = _save(tmp_path, "r.npz", _rollout_arrays())
+    data = _save(tmp_path, "d.npz", _data_arrays())
+    assert main(["score", str(rollout), "--no-spectra"]) == 0
+    assert main(["data", "info", str(data)]) == 0
+    assert main(["predict", "--model", "zero_velocity", "--input", str(data), "--seconds", "1",
+                 "-o", str(tmp_path / "p.npz")]) == 0  # fmt: skip
+    assert capsys.readouterr().err == ""
