@@ -30,7 +30,7 @@ from forecast import threads as torch_threads
 from forecast.cli import add_threads_option
 from forecast.datasets.base import WindowSet
 from forecast.errors import UserError
-from forecast.forecaster import Forecaster
+from forecast.forecaster import Forecaster, Projection
 from forecast.rollout import write_atomic
 from forecast.skeleton import Skeleton
 
@@ -95,9 +95,15 @@ def positions_in_root_frame(positions: np.ndarray, skeleton: Skeleton) -> np.nda
 
 
 def evaluate_method(
-    fc: Forecaster, ws: WindowSet, metric_names: tuple[str, ...], bar, threads: int | None = None
+    fc: Forecaster,
+    ws: WindowSet,
+    metric_names: tuple[str, ...],
+    bar,
+    threads: int | None = None,
+    project: Projection | None = None,
 ) -> dict:
-    """Per-action per-frame errors ``{metric: {action: (T,) array}}``."""
+    """Per-action per-frame errors ``{metric: {action: (T,) array}}``; ``project`` as for
+    :meth:`Forecaster.forecast`."""
     sk = fc.skeleton
     out: dict[str, dict[str, np.ndarray]] = {m: {} for m in metric_names}
     expmap_data = ws.windows[0].motion.expmap is not None
@@ -107,7 +113,7 @@ def evaluate_method(
         )
         if fc.space == "positions":
             obs = obs.reshape(len(obs), obs.shape[1], -1)
-        pred = fc.forecast(obs, ws.predicted, threads=threads)
+        pred = fc.forecast(obs, ws.predicted, threads=threads, project=project)
         bar.update(len(windows))
         if fc.space == "lie":
             pred_full = kinematics.unpack(pred, sk)

@@ -10,6 +10,7 @@ returns forecasts in the same space, or a :class:`~forecast.rollout.Rollout`::
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -21,11 +22,16 @@ from forecast import threads as torch_threads
 from forecast.checkpoint import CheckpointError, load_weights, read_json
 from forecast.datasets.windows import Normalizer
 from forecast.errors import UserError
+from forecast.models.base import Feedback
 from forecast.motion import Motion
 from forecast.rollout import Rollout
 from forecast.rootframe import ROOT, ball_joint_columns, from_root_frame, to_root_frame
 from forecast.shipped import checkpoint_names, checkpoint_path
 from forecast.skeleton import Skeleton
+
+# Raw (B, D) frames -> the same frames moved where they must be (returned as given if nothing
+# moved).
+Projection = Callable[[np.ndarray], np.ndarray]
 
 
 def model_arrays(motion: Motion, space: str) -> np.ndarray:
@@ -59,6 +65,7 @@ class Forecaster:
         observed: int = 50,
         source: str = "",
         relative_root: bool = False,
+        anchor_every: int = 0,
     ) -> None:
         self.model = model.eval()
         self.skeleton = skeleton
@@ -71,6 +78,9 @@ class Forecaster:
         # The model sees the root relative to the last observed frame (forecast.rootframe).
         self.relative_root = bool(relative_root) and self.space == "lie"
         self.ball_joints = ball_joint_columns(skeleton)
+        # Long forecasts in chunks of this many frames, each re-anchored on the last observed
+        # or forecast frames (train setting ``anchor_every``); 0: one pass.
+        self.anchor_every = int(anchor_every)
 
     @property
     def raw_dim(self) -> int:
@@ -102,6 +112,14 @@ class Forecaster:
             root = config["train"].get("root", "absolute")
             if root not in ("relative", "absolute"):
                 raise ValueError(f"train.root must be relative or absolute, got {root!r}")
+            anchor_every = config["train"].get("anchor_every", 0)
+            if (
+                isinstance(anchor_every, bool)
+                or not isinstance(anchor_every, int)
+                or (anchor_every < 0)
+            ):
+                raise ValueError(f"train.anchor_every must be a whole number >= 0, got "
+                                 f"{anchor_every!r}")  # fmt: skip
         except (KeyError, TypeError, ValueError, AttributeError) as exc:
             raise CheckpointError(
                 f"{run_dir / 'config.json'}: incomplete or invalid ({exc})"
@@ -113,18 +131,25 @@ class Forecaster:
         return cls(
             model, skeleton, normalizer, fps=skeleton.fps, method=name,
             observed=observed, source=str(run_dir),
-            relative_root=root == "relative",
+            relative_root=root == "relative", anchor_every=anchor_every,
         )  # fmt: skip
 
     # ------------------------------------------------------------------ use
 
     def forecast(
-        self, observed: np.ndarray, horizon: int, *, threads: int | None = None
+        self,
+        observed: np.ndarray,
+        horizon: int,
+        *,
+        threads: int | None = None,
+        project: Projection | None = None,
     ) -> np.ndarray:
         """Forecast ``horizon`` frames after ``observed`` (``(T_obs, D)`` or ``(B, T_obs, D)``
         raw frames); returns raw frames of the same leading shape, float64. ``threads``: torch
         threads for this call (default: one, the measured best for a forecast; see
-        :mod:`forecast.threads`)."""
+        :mod:`forecast.threads`). ``project``: a function of raw ``(B, D)`` frames applied to every
+        predicted frame before it is fed back (e.g. ``sim.projection.joint_range_projection``);
+        Lie-space models only."""
         x = np.asarray(observed, dtype=np.float64)
         single = x.ndim == 2
         if single:
@@ -143,16 +168,52 @@ class Forecaster:
                 f"{self.method}: needs at least {self.model.min_observed} observed frames, got "
                 f"{x.shape[1]}"
             )
-        x = x[:, -self.observed :]
+        if project is not None and self.space != "lie":
+            raise UserError(f"{self.method}: projection needs a Lie-space model, not {self.space}")
+        with torch_threads.using(threads, "forecast"), torch.inference_mode():
+            if not self.anchor_every or horizon <= self.anchor_every:
+                pred = self._one_pass(x[:, -self.observed :], int(horizon), project)
+            else:
+                pred = self._anchored(x, int(horizon), project)
+        return pred[0] if single else pred
+
+    def _anchored(self, x: np.ndarray, horizon: int, project: Projection | None) -> np.ndarray:
+        """``horizon`` frames in chunks of :attr:`anchor_every`, each forecast from the last
+        ``observed`` frames seen or forecast so far."""
+        history, chunks, made = x[:, -self.observed :], [], 0
+        while made < horizon:
+            chunk = self._one_pass(history, min(self.anchor_every, horizon - made), project)
+            chunks.append(chunk)
+            made += chunk.shape[1]
+            history = np.concatenate([history, chunk], axis=1)[:, -self.observed :]
+        return np.concatenate(chunks, axis=1)
+
+    def _one_pass(self, x: np.ndarray, horizon: int, project: Projection | None) -> np.ndarray:
         seen = to_root_frame(x, -1, self.ball_joints) if self.relative_root else x
         norm = self.normalizer.normalize(seen) if self.normalizer is not None else seen
-        with torch_threads.using(threads, "forecast"), torch.inference_mode():
-            out = self.model(torch.as_tensor(norm, dtype=torch.float32), int(horizon))
+        feedback = None if project is None else self._feedback(project)
+        out = self.model(torch.as_tensor(norm, dtype=torch.float32), horizon, feedback)
         out = out.double().numpy()
         pred = self.normalizer.denormalize(out) if self.normalizer is not None else out
         if self.relative_root:
             pred = from_root_frame(pred, x[:, -1, ROOT], self.ball_joints)
-        return pred[0] if single else pred
+        return pred
+
+    def _feedback(self, project: Projection) -> Feedback:
+        """``project`` on the model's normalised frames. The joints' rotations do not depend on
+        the root's frame, so a projection of joints works on root-relative frames as well."""
+        norm = self.normalizer
+
+        def feedback(frame: torch.Tensor) -> torch.Tensor:
+            y = frame.double().numpy()
+            raw = norm.denormalize(y) if norm is not None else y
+            out = project(raw)
+            if out is raw:
+                return frame  # nothing moved
+            back = norm.normalize(out) if norm is not None else out
+            return torch.as_tensor(back, dtype=frame.dtype)
+
+        return feedback
 
     def predict(
         self,
@@ -162,15 +223,16 @@ class Forecaster:
         ground_truth: np.ndarray | None = None,
         *,
         threads: int | None = None,
+        project: Projection | None = None,
     ) -> Rollout:
         """A :class:`Rollout` of ``seconds`` (or ``frames``) after ``observed`` (``(T_obs, D)``);
-        ``threads`` as for :meth:`forecast`."""
+        ``threads`` and ``project`` as for :meth:`forecast`."""
         if frames is None:
             if seconds is None:
                 raise UserError("give seconds or frames to forecast")
             frames = int(round(float(seconds) * self.fps))
         observed = np.asarray(observed, dtype=np.float64)
-        predicted = self.forecast(observed, frames, threads=threads)
+        predicted = self.forecast(observed, frames, threads=threads, project=project)
         return Rollout(
             skeleton=self.skeleton, fps=self.fps, observed=observed, predicted=predicted,
             method=self.method, ground_truth=ground_truth, space=self.space,

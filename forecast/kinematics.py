@@ -342,7 +342,9 @@ def _free_index(skeleton: Skeleton) -> np.ndarray:
 
 
 @lru_cache(maxsize=64)
-def _rest_omega(skeleton: Skeleton) -> np.ndarray:
+def rest_omega(skeleton: Skeleton) -> np.ndarray:
+    """``(J, 3)`` each joint's rest rotation vector (the root's: zero), the constant of the
+    rotations a joint does not free."""
     omega = lie.so3_log(np.asarray(skeleton.rest_rotation))
     omega[0] = 0.0
     return omega
@@ -379,7 +381,7 @@ def unpack(free: Array, skeleton: Skeleton) -> Array:
     _check(x, (skeleton.num_free,), "free Lie parameters", skeleton)
     J = skeleton.num_joints
     full = torch.zeros(*x.shape[:-1], J * 6, dtype=x.dtype, device=x.device)
-    rest = torch.as_tensor(_rest_omega(skeleton), dtype=x.dtype)
+    rest = torch.as_tensor(rest_omega(skeleton), dtype=x.dtype)
     base = torch.cat([rest, torch.zeros_like(rest)], dim=-1).reshape(-1)
     fixed = torch.as_tensor(~skeleton.dof_mask.reshape(-1))
     full = full + base * fixed.to(x.dtype)

@@ -78,6 +78,7 @@ class TrainConfig:
     dataset: str = "synthetic-mouse"
     model: str = "hmr"
     data_dir: str | None = None
+    actions: str = ""  # comma-separated: train on these actions only (CMU, H3.6M); "": all
     iterations: int = 20000
     batch_size: int = 16
     lr: float = 1e-3
@@ -88,6 +89,13 @@ class TrainConfig:
     horizon: int = 10
     loss: str = "chain"
     position_weight: float = 0.0
+    # Gaussian noise (std, in normalised units) on the observed frames of each training window:
+    # a model fed its own slightly-off forecasts for minutes must have seen off inputs.
+    input_noise: float = 0.0
+    # Forecasts longer than this many frames are made of chunks this long, each from the last
+    # `observed` frames (re-anchored, so the root-relative inputs stay in the trained range); 0:
+    # one pass. Recorded with the run; used by the Forecaster.
+    anchor_every: int = 0
     seed: int = 0
     sample_by: str = ""  # "": the dataset's default (Dataset.sample_by)
     val_by: str = ""  # "": the dataset's default (Dataset.validation_by)
@@ -114,6 +122,10 @@ class TrainConfig:
             raise UserError(f"setting lr_decay={self.lr_decay}: must be in (0, 1]")
         if not self.position_weight >= 0:
             raise UserError(f"setting position_weight={self.position_weight}: must be >= 0")
+        if not (self.input_noise >= 0 and math.isfinite(self.input_noise)):
+            raise UserError(f"setting input_noise={self.input_noise}: must be >= 0")
+        if self.anchor_every < 0:
+            raise UserError(f"setting anchor_every={self.anchor_every}: must be >= 0 (0: never)")
         if self.threads < 0:
             raise UserError(f"setting threads={self.threads}: must be >= 0 (0: the default)")
         if self.val_by and self.val_by not in VALIDATION_SPLITS:
@@ -124,6 +136,8 @@ class TrainConfig:
             raise UserError(
                 f"setting sample_by={self.sample_by}: choose one of {', '.join(SAMPLERS)}"
             )
+        if self.actions and not all(a.strip() for a in self.actions.split(",")):
+            raise UserError(f"setting actions={self.actions!r}: an empty action name")
         if self.root not in ROOT_FRAMES:
             raise UserError(f"setting root={self.root}: choose one of {', '.join(ROOT_FRAMES)}")
 
@@ -210,7 +224,7 @@ class Trainer:
         self.config = config
         self.shard = shard
         self.run_dir = Path(run_dir)
-        dataset = datasets.get(config.dataset)
+        dataset = dataset_for(config)
         motions = dataset.sequences(config.data_dir, "train")
         if not motions:
             raise UserError(f"dataset {config.dataset!r}: no training sequences found")
@@ -403,6 +417,8 @@ class Trainer:
         # its share.
         batch = self._batch(self.sampler.sample(c.batch_size)[self.shard.share(c.batch_size)])
         obs, fut = batch[:, : c.observed], batch[:, c.observed :]
+        if c.input_noise:
+            obs = obs + c.input_noise * torch.randn_like(obs)
         pred = self.trained(obs, c.horizon)
         loss = self.loss(pred, fut)
         self.optimizer.zero_grad(set_to_none=True)
@@ -477,6 +493,24 @@ class Trainer:
             "validation": self.validation_info,
             "run_dir": str(self.run_dir),
         }
+
+
+def dataset_for(config: TrainConfig) -> datasets.Dataset:
+    """The training dataset, restricted to ``config.actions`` where they are given."""
+    if not config.actions:
+        return datasets.get(config.dataset)
+    dataset = datasets.get(config.dataset)
+    known = getattr(dataset, "actions", None)
+    if not isinstance(known, tuple):
+        raise UserError(f"setting actions: dataset {config.dataset!r} has no actions to choose")
+    chosen = tuple(a.strip() for a in config.actions.split(","))
+    unknown = [a for a in chosen if a not in known]
+    if unknown:
+        raise UserError(
+            f"setting actions: {', '.join(unknown)} not among {config.dataset!r}'s actions "
+            f"({', '.join(known)})"
+        )
+    return datasets.get(config.dataset, actions=chosen)
 
 
 def validation_label(motion: Motion, by: str) -> str:

@@ -14,7 +14,13 @@ from forecast import cli as forecast_cli
 from forecast import threads
 from forecast.errors import UserError
 
-COMMAND_MODULES = ("sim.commands", "sim.render_commands", "sim.demo", "bench.commands")
+COMMAND_MODULES = (
+    "sim.commands",
+    "sim.render_commands",
+    "sim.demo",
+    "sim.experiment_commands",
+    "bench.commands",
+)
 
 
 def _version() -> str:

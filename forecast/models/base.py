@@ -48,8 +48,10 @@ class ForecastModel(nn.Module, abc.ABC):
         return 1
 
     @abc.abstractmethod
-    def forward(self, observed: Tensor, horizon: int) -> Tensor:
-        """``(B, t, D)`` observed normalised frames -> ``(B, horizon, D)`` forecast."""
+    def forward(self, observed: Tensor, horizon: int, feedback: Feedback | None = None) -> Tensor:
+        """``(B, t, D)`` observed normalised frames -> ``(B, horizon, D)`` forecast.
+        ``feedback``: applied to each predicted ``(B, D)`` frame before it is output and fed
+        back (e.g. a projection into the joint ranges)."""
 
     def check_input(self, observed: Tensor, horizon: int) -> None:
         """Raise a clear error for inputs `forward` cannot handle."""
@@ -81,23 +83,30 @@ class ForecastModel(nn.Module, abc.ABC):
         return f"dim={self.dim}, config={self.config}"
 
 
+Feedback = Callable[[Tensor], Tensor]
+
+
 def residual_rollout(
     step: Callable[[Tensor, Any], tuple[Tensor, Any]],
     first_input: Tensor,
     state: Any,
     horizon: int,
     residual: bool = True,
+    feedback: Feedback | None = None,
 ) -> Tensor:
     """Feed a one-frame recurrent `step(frame, state) -> (delta_or_frame, state)` its own output.
 
     Shared by the recurrent models so each one only defines its cell. `first_input` is `(B, D)`;
-    returns `(B, horizon, D)`.
+    returns `(B, horizon, D)`;
+    `feedback` as in `ForecastModel.forward`.
     """
     frame = first_input
     outputs = []
     for _ in range(horizon):
         out, state = step(frame, state)
         frame = out + frame if residual else out
+        if feedback is not None:
+            frame = feedback(frame)
         outputs.append(frame)
     return torch.stack(outputs, dim=1)
 

@@ -35,7 +35,7 @@ import torch
 from torch import Tensor, nn
 
 from . import register
-from .base import ForecastModel
+from .base import Feedback, ForecastModel
 
 
 @dataclass(frozen=True)
@@ -105,7 +105,7 @@ class DCTMLP(ForecastModel):
         z = self.fc_out(self.blocks(self.fc_in(self.dct @ window)))
         return (self.idct[: self.config.out_frames] @ z) + window[:, -1:]
 
-    def forward(self, observed: Tensor, horizon: int) -> Tensor:
+    def forward(self, observed: Tensor, horizon: int, feedback: Feedback | None = None) -> Tensor:
         self.check_input(observed, horizon)
         frames, horizon = self.config.in_frames, int(horizon)
         history = observed[:, -frames:]
@@ -113,6 +113,8 @@ class DCTMLP(ForecastModel):
         produced = 0
         while produced < horizon:
             chunk = self.predict_chunk(history[:, -frames:])
+            if feedback is not None:  # one frame at a time, as the recurrent models do
+                chunk = torch.stack([feedback(f) for f in chunk.unbind(1)], dim=1)
             chunks.append(chunk)
             produced += chunk.shape[1]
             history = torch.cat([history, chunk], dim=1)[:, -frames:]

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from torch import Tensor, nn
 
 from . import register
-from .base import ForecastModel, LSTMStack, residual_rollout
+from .base import Feedback, ForecastModel, LSTMStack, residual_rollout
 
 
 @dataclass(frozen=True)
@@ -68,10 +68,9 @@ class ERD(ForecastModel):
         top, state = self.lstm(self.encoder(frame), state)
         return self.decoder(top), state
 
-    def forward(self, observed: Tensor, horizon: int) -> Tensor:
+    def forward(self, observed: Tensor, horizon: int, feedback: Feedback | None = None) -> Tensor:
         self.check_input(observed, horizon)
         # The encoder MLP is per-frame, so the observed prefix goes through it in one batch.
         _, state = self.lstm.run(self.encoder(observed[:, :-1]))
-        return residual_rollout(
-            self._step, observed[:, -1], state, int(horizon), residual=self.config.residual
-        )
+        return residual_rollout(self._step, observed[:, -1], state, int(horizon),
+                                residual=self.config.residual, feedback=feedback)  # fmt: skip

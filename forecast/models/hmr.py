@@ -78,7 +78,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from . import register
-from .base import ForecastModel, residual_rollout
+from .base import Feedback, ForecastModel, residual_rollout
 
 
 @dataclass(frozen=True)
@@ -194,8 +194,9 @@ class HMR(ForecastModel):
         second = self.dec2(first[0], state[1])
         return self.out(second[0]), (first, second)
 
-    def forward(self, observed: Tensor, horizon: int) -> Tensor:
+    def forward(self, observed: Tensor, horizon: int, feedback: Feedback | None = None) -> Tensor:
         self.check_input(observed, horizon)
         h, c, g, _ = self.encode(observed[:, :-1])
         state = self.decoder_state(h, c, g)
-        return residual_rollout(self._step, observed[:, -1], state, int(horizon))
+        return residual_rollout(self._step, observed[:, -1], state, int(horizon),
+                                feedback=feedback)  # fmt: skip

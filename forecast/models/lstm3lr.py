@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from torch import Tensor, nn
 
 from . import register
-from .base import ForecastModel, LSTMStack, residual_rollout
+from .base import Feedback, ForecastModel, LSTMStack, residual_rollout
 
 
 @dataclass(frozen=True)
@@ -53,9 +53,8 @@ class LSTM3LR(ForecastModel):
         top, state = self.lstm(frame, state)
         return self.out(top), state
 
-    def forward(self, observed: Tensor, horizon: int) -> Tensor:
+    def forward(self, observed: Tensor, horizon: int, feedback: Feedback | None = None) -> Tensor:
         self.check_input(observed, horizon)
         _, state = self.lstm.run(observed[:, :-1])
-        return residual_rollout(
-            self._step, observed[:, -1], state, int(horizon), residual=self.config.residual
-        )
+        return residual_rollout(self._step, observed[:, -1], state, int(horizon),
+                                residual=self.config.residual, feedback=feedback)  # fmt: skip

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from torch import Tensor, nn
 
 from . import register
-from .base import ForecastModel, residual_rollout
+from .base import Feedback, ForecastModel, residual_rollout
 
 
 @dataclass(frozen=True)
@@ -56,9 +56,10 @@ class ResGRU(ForecastModel):
         state = self.decoder(frame, state)
         return self.out(state), state
 
-    def forward(self, observed: Tensor, horizon: int) -> Tensor:
+    def forward(self, observed: Tensor, horizon: int, feedback: Feedback | None = None) -> Tensor:
         self.check_input(observed, horizon)
         state = None
         if observed.shape[1] > 1:
             state = self.encoder(observed[:, :-1])[1][0]
-        return residual_rollout(self._step, observed[:, -1], state, int(horizon))
+        return residual_rollout(self._step, observed[:, -1], state, int(horizon),
+                                feedback=feedback)  # fmt: skip

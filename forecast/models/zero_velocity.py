@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from torch import Tensor
 
 from . import register
-from .base import ForecastModel
+from .base import Feedback, ForecastModel
 
 
 @dataclass(frozen=True)
@@ -31,7 +31,7 @@ class ZeroVelocity(ForecastModel):
     def __init__(self, dim: int, config: ZeroVelocityConfig | None = None) -> None:
         super().__init__(dim, config or ZeroVelocityConfig())
 
-    def forward(self, observed: Tensor, horizon: int) -> Tensor:
+    def forward(self, observed: Tensor, horizon: int, feedback: Feedback | None = None) -> Tensor:
         self.check_input(observed, horizon)
-        last = observed[:, -1:]
+        last = observed[:, -1:] if feedback is None else feedback(observed[:, -1])[:, None]
         return last.expand(-1, int(horizon), -1).clone()
