@@ -140,3 +140,35 @@ def test_long_term_experiment_end_to_end(data_dir, tmp_path):
     again = longterm.run(setup, tmp_path, models=["hmr"], runs={"hmr": "cmu_hmr"},
                          project=["hmr"], workers=1, video=False, progress=False)  # fmt: skip
     assert again["table"] == result["table"]
+
+
+def _deepest_excess(free, sk, allowance):
+    from forecast.rollout import Rollout
+    from sim import drive
+    from sim.plausibility import context, frame_series
+
+    r = Rollout(skeleton=sk, fps=60.0, observed=free[:1], predicted=free, method="x", space="lie")
+    s = frame_series(drive.drive_rollout(r), context(sk))
+    return s.contacts.deepest(len(free) + 1, allowance)[0][1:]
+
+
+def test_contact_projection_pulls_crossed_thighs_apart(data_dir):
+    from sim.plausibility import shipped_stats
+    from sim.projection import contact_projection
+
+    fc = Forecaster.load("cmu_hmr")
+    sk = fc.skeleton
+    allowance = shipped_stats(sk, 60.0).pair_allowance
+    frame = _cmu_window(data_dir)[-1]
+    lfemur = sk.joint_names.index("lfemur")
+    col = int(np.flatnonzero(np.nonzero(sk.dof_mask)[0] == lfemur)[0])
+    crossed = np.repeat(frame[None], 6, axis=0)
+    for k in range(6):  # the left thigh swung across the right one, further each frame
+        R = lie.so3_exp(crossed[k, col : col + 3]) @ lie.so3_exp(np.array([0, 0, -0.15 * (k + 1)]))
+        crossed[k, col : col + 3] = lie.so3_log(R)
+    before = _deepest_excess(crossed, sk, allowance)
+    assert before.max() > 20.0  # skeleton units (mm of the CMU skeleton)
+    after = _deepest_excess(contact_projection(sk, allowance)(crossed), sk, allowance)
+    assert after.max() < 0.25 * before.max()
+    untouched = contact_projection(sk, allowance)(frame[None])
+    np.testing.assert_array_equal(untouched, frame[None])  # a real frame comes back as it was
