@@ -272,7 +272,7 @@ def corruption(name: str, data_dir: Path, max_windows: int | None = 12) -> dict:
     for m in magnitudes:
         reports = [pl.score(corrupt(name, w, m, rng), stats, timeline=False) for w in wins]
         scores.append(float(np.median([r.score for r in reports])))
-        key = pl.TERMS[metric][0]
+        key = pl.TERMS[metric].key
         values.append(float(np.median([r.data["metrics"].get(metric, {}).get(key) or 0.0
                                        for r in reports])))  # fmt: skip
         pen = _penalties(reports)

@@ -387,6 +387,6 @@ def test_h36m_joint_limits_are_not_calibrated_on_retargeted_cmu(data_dir: Path) 
     motion = references.resample(references.cmu_as_h36m(cmu), 25.0)
     window = bench.windows_of([motion], 25.0)[0]
     report = pl.score(window.rollout(), data_dir=data_dir, timeline=False)
-    assert report.data["terms"]["joint_limits"]["ok"] == pl.TERMS["joint_limits"][3]
+    assert report.data["terms"]["joint_limits"]["ok"] == pl.TERMS["joint_limits"].floor
     assert any("re-targeted" in n for n in report.data["notes"])
     assert report.data["reference"]["source"].startswith("no H3.6M recordings")

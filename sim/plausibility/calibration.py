@@ -59,7 +59,7 @@ class ReferenceStats:
     def ok(self, term: str, per_second: bool = False) -> float:
         """The metric's OK_PERCENTILE (99th) over the reference windows (over their one-second
         blocks for the timeline), at least the term's floor."""
-        key, _, _, floor = TERMS[term]
+        key, floor = TERMS[term].key, TERMS[term].floor
         values = self.windows.get(f"second:{term}.{key}") if per_second else None
         if values is None:
             values = self.windows.get(f"{term}.{key}")
@@ -68,7 +68,7 @@ class ReferenceStats:
         return max(float(np.nanpercentile(values, OK_PERCENTILE)), floor)
 
     def median(self, term: str) -> float:
-        key = TERMS[term][0]
+        key = TERMS[term].key
         values = self.windows.get(f"{term}.{key}")
         if values is None or not np.any(np.isfinite(values)):
             return float("nan")

@@ -3,6 +3,8 @@ terms (docs/plausibility.md)."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 DEFINITIONS_VERSION = "hmrsim-plausibility-2"
 
 # Window shape of the calibration (seconds): what a forecaster sees and what it predicts.
@@ -40,22 +42,32 @@ SKID_INTERVAL_S = 0.05  # ... measured over 1/20 s whatever the frame rate (less
 SPECTRUM_MAX_BLOCKS = 128  # one-second blocks of reference motion the spectra compare with
 CALIBRATION_SPECTRA = 64  # reference windows whose spectra (and timeline blocks) calibrate
 
-# term: (the metric value it scores, scale, kind, floor of ok). The penalty is the excess over
-# ok divided by the scale (so an excess of one scale halves the factor); "log" terms measure the
-# excess as log2(value / ok); a scale of None means "ok itself". The floor keeps ok from being
-# 0 where real motion never shows the artefact (any trace would otherwise be infinitely bad).
+
+@dataclass(frozen=True)
+class Term:
+    """One score term. The penalty is the excess of ``key``'s value over ok divided by
+    ``scale`` (so an excess of one scale halves the factor); ``"log"`` terms measure the excess
+    as log2(value / ok); a scale of None means "ok itself". ``floor`` keeps ok from being 0
+    where real motion never shows the artefact (any trace would otherwise be infinitely bad)."""
+
+    key: str  # the metric value the term scores
+    scale: float | None
+    kind: str  # "linear" or "log"
+    floor: float
+
+
 # bone_length: mocap keeps its bones exactly, so its floor is a tolerance, half a percent (a
 # linear extrapolation of a nearly still pose stretches the bones by 0.5-1 % in 2 s).
 TERMS = {
-    "joint_limits": ("frame_excess_deg", 10.0, "linear", 0.5),
-    "self_penetration": ("frame_depth_rel", 0.005, "linear", 1e-4),
-    "smoothness": ("jerk_ratio", 0.5, "log", 1.0),
-    "discontinuity": ("ratio", 1.0, "log", 0.05),
-    "freezing": ("frozen_fraction", 0.2, "linear", 0.0),
-    "bone_length": ("stretch", 0.02, "linear", 0.005),
-    "spectrum": ("kl", None, "linear", 1e-3),
-    "ground_penetration": ("mean_depth_rel", 0.005, "linear", 1e-4),
-    "floating": ("mean_height_rel", 0.02, "linear", 1e-3),
-    "foot_skating": ("ratio", 0.25, "linear", 0.01),
-    "root_force": ("excess_rate", 0.25, "linear", 0.01),
+    "joint_limits": Term("frame_excess_deg", 10.0, "linear", 0.5),
+    "self_penetration": Term("frame_depth_rel", 0.005, "linear", 1e-4),
+    "smoothness": Term("jerk_ratio", 0.5, "log", 1.0),
+    "discontinuity": Term("ratio", 1.0, "log", 0.05),
+    "freezing": Term("frozen_fraction", 0.2, "linear", 0.0),
+    "bone_length": Term("stretch", 0.02, "linear", 0.005),
+    "spectrum": Term("kl", None, "linear", 1e-3),
+    "ground_penetration": Term("mean_depth_rel", 0.005, "linear", 1e-4),
+    "floating": Term("mean_height_rel", 0.02, "linear", 1e-3),
+    "foot_skating": Term("ratio", 0.25, "linear", 0.01),
+    "root_force": Term("excess_rate", 0.25, "linear", 0.01),
 }

@@ -42,7 +42,7 @@ def term_factor(
 ) -> dict:
     """``{value, ok, penalty, factor}`` of one score term; ``noise_ok``: a floor of ``ok`` the
     rollout's own observed frames set (their noise)."""
-    key, scale, kind, _ = TERMS[term]
+    scale, kind = TERMS[term].scale, TERMS[term].kind
     ok = max(stats.ok(term, per_second and term != "discontinuity"), noise_ok)
     if value is None or not np.isfinite(value):
         return {"value": None, "ok": ok, "penalty": 0.0, "factor": 1.0}
@@ -59,7 +59,8 @@ def score_terms(
     """The score ``100 prod(factor)`` and each applicable term."""
     terms = {}
     total = 1.0
-    for term, (key, *_rest) in TERMS.items():
+    for term, definition in TERMS.items():
+        key = definition.key
         if term not in values or values[term].get(key) is None:
             continue
         noise_ok = values[term].get("noise_ok") or 0.0
@@ -78,7 +79,7 @@ def _timeline(ev: Evaluation, s: Series, obs: int, stats: ReferenceStats) -> dic
     out: dict[str, list] = {"second": list(range(1, len(blocks) + 1)), "score": []}
     terms = sorted({t for b in blocks for t in b}, key=list(TERMS).index)
     for t in terms:
-        key = TERMS[t][0]
+        key = TERMS[t].key
         out[t] = [b.get(t, {}).get(key) for b in blocks]
     for k, b in enumerate(blocks):
         if k == 0 and "discontinuity" in ev.values:

@@ -4,6 +4,7 @@ freezing, bone length, spectrum, ground contact, root force) on its predicted fr
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -61,46 +62,78 @@ def _frozen_fraction(rel: np.ndarray, obs: int, fps: float, stats: ReferenceStat
     return frozen / T, (T - frozen) / fps, tail, None
 
 
-def evaluate(s: Series, obs: int, stats: ReferenceStats, ctx: Context) -> Evaluation:
-    """Every metric on the predicted frames ``obs:`` of a series (``obs`` observed before)."""
-    fps = s.fps
-    P = s.slice(obs, len(s.positions))
-    T = len(P.positions)
-    if T < 1:
-        raise UserError("rollout has no predicted frames")
-    values: dict[str, dict] = {}
-    frame: dict[str, np.ndarray] = {}
-    notes: list[str] = []
-    deg = 180.0 / math.pi
-    # Joint limits (not for position-space fits of 3-DoF joints: positions do not show twists,
-    # so the fit's twist, not the forecast's, would be judged).
-    twistless = s.bone_drift is not None and any(d == 3 for d in ctx.skeleton.dof)
-    if twistless:
-        notes.append(
+@dataclass(frozen=True)
+class _Input:
+    """What every metric reads: the whole series ``s``, its predicted frames ``P`` (``obs``
+    observed before them), the reference's statistics and the model context."""
+
+    s: Series
+    P: Series
+    obs: int
+    stats: ReferenceStats
+    ctx: Context
+
+    @property
+    def frames(self) -> int:
+        return len(self.P.positions)
+
+
+@dataclass
+class _Measured:
+    """One term's metric values (None: not assessed), its per-frame values for the timeline
+    and its notes."""
+
+    values: dict | None = None
+    frame: np.ndarray | None = None
+    notes: tuple[str, ...] = ()
+
+
+# term -> its metric, in TERMS order (which is the order values and notes appear in a report).
+METRICS: dict[str, Callable[[_Input], _Measured]] = {}
+
+
+def _metric(term: str) -> Callable:
+    def register(fn: Callable[[_Input], _Measured]) -> Callable[[_Input], _Measured]:
+        METRICS[term] = fn
+        return fn
+
+    return register
+
+
+@_metric("joint_limits")
+def _joint_limits(x: _Input) -> _Measured:
+    # Not for position-space fits of 3-DoF joints: positions do not show twists, so the fit's
+    # twist, not the forecast's, would be judged.
+    if x.s.bone_drift is not None and any(d == 3 for d in x.ctx.skeleton.dof):
+        return _Measured(notes=(
             "joint_limits: not assessed for a position-space forecast of 3-DoF joints "
-            "(positions do not determine twists)"
-        )
-    elif s.limit_excess.shape[1]:
-        ex = P.limit_excess * deg
-        per_frame = ex.max(axis=(1, 2))
-        viol = ex[ex > 0]
-        values["joint_limits"] = {
-            "violation_rate": float(np.mean(per_frame > 0)),
-            "mean_excess_deg": float(viol.mean()) if viol.size else 0.0,
-            "max_excess_deg": float(per_frame.max()),
-            "frame_excess_deg": float(per_frame.mean()),
-        }
-        frame["joint_limits"] = per_frame
-        worst = np.unravel_index(np.argmax(ex), ex.shape)
-        if ex[worst] > 0:
-            values["joint_limits"]["worst_joint"] = ctx.ranges.names[worst[1]]
-    else:
-        notes.append("joint_limits: the model has no ranges (no reference motion)")
-    # Self-penetration: raw contacts, and the depth beyond what real motion shows per pair.
-    raw, _ = P.contacts.deepest(T, None)
-    depth, pair = P.contacts.deepest(T, stats.pair_allowance)
+            "(positions do not determine twists)",
+        ))  # fmt: skip
+    if not x.s.limit_excess.shape[1]:
+        return _Measured(notes=("joint_limits: the model has no ranges (no reference motion)",))
+    ex = x.P.limit_excess * (180.0 / math.pi)
+    per_frame = ex.max(axis=(1, 2))
+    viol = ex[ex > 0]
+    values = {
+        "violation_rate": float(np.mean(per_frame > 0)),
+        "mean_excess_deg": float(viol.mean()) if viol.size else 0.0,
+        "max_excess_deg": float(per_frame.max()),
+        "frame_excess_deg": float(per_frame.mean()),
+    }
+    worst = np.unravel_index(np.argmax(ex), ex.shape)
+    if ex[worst] > 0:
+        values["worst_joint"] = x.ctx.ranges.names[worst[1]]
+    return _Measured(values, per_frame)
+
+
+@_metric("self_penetration")
+def _self_penetration(x: _Input) -> _Measured:
+    """Raw contacts, and the depth beyond what real motion shows per pair."""
+    T, ctx = x.frames, x.ctx
+    raw, _ = x.P.contacts.deepest(T, None)
+    depth, pair = x.P.contacts.deepest(T, x.stats.pair_allowance)
     depth_rel = depth / ctx.size
-    values["self_penetration"] = {
+    values = {
         "rate": float(np.mean(raw > 0)),
         "mean_depth": float(raw[raw > 0].mean()) if np.any(raw > 0) else 0.0,
         "max_depth": float(raw.max()),
@@ -108,127 +141,187 @@ def evaluate(s: Series, obs: int, stats: ReferenceStats, ctx: Context) -> Evalua
         "excess_rate": float(np.mean(depth > 0)),
         "frame_depth_rel": float(depth_rel.mean()),
     }  # fmt: skip
-    frame["self_penetration"] = depth_rel
     if np.any(depth > 0):
         b1, b2 = divmod(int(pair[int(np.argmax(depth))]), ctx.model.nbody)
-        values["self_penetration"]["worst_pair"] = (
-            f"{ctx.model.body(b1).name}/{ctx.model.body(b2).name}"
-        )
-    rel = s.rel
-    # Smoothness: jerk of the predicted frames, relative to the reference's or, where the
-    # observation is noisier (a tracker's jitter), to the observed frames' own (median).
+        values["worst_pair"] = f"{ctx.model.body(b1).name}/{ctx.model.body(b2).name}"
+    return _Measured(values, depth_rel)
+
+
+@_metric("smoothness")
+def _smoothness(x: _Input) -> _Measured:
+    """Jerk relative to the reference's or, where the observation is noisier (a tracker's
+    jitter), to the observed frames' own (median)."""
+    rel, obs, fps = x.s.rel, x.obs, x.s.fps
     jerk = _jerk(rel[obs:], fps)
     observed_jerk = _jerk(rel[:obs], fps)
     noise_floor = float(np.median(observed_jerk)) if len(observed_jerk) else 0.0
-    base_jerk = max(stats.jerk_ref, noise_floor)
-    if len(jerk) and base_jerk > 0:
-        values["smoothness"] = {
-            "jerk": float(jerk.mean()),
-            "observed_jerk": noise_floor,
-            "jerk_ratio": float(jerk.mean() / base_jerk),
-        }
-        frame["smoothness"] = np.concatenate([np.full(3, np.nan), jerk / base_jerk])
-    # Discontinuity at the first forecast frame.
-    if obs >= 2:
-        x = s.positions if s.has_root else rel
-        jump = np.linalg.norm(x[obs] - 2 * x[obs - 1] + x[obs - 2], axis=-1).mean()
-        observed_speed = _speeds(x[:obs], fps).mean() / fps
-        # The observed frames' own mean second difference: a tracker's noise floor, which a
-        # real continuation's first frame shows too.
-        observed_accel = (
-            np.linalg.norm(np.diff(x[:obs], 2, axis=0), axis=-1).mean() if obs >= 3 else 0.0
-        )
-        floor = SPEED_FLOOR * stats.speed_mean / fps
-        values["discontinuity"] = {
-            "jump": float(jump),
-            "observed_step": float(observed_speed),
-            "observed_accel": float(observed_accel),
-            "ratio": float(jump / max(observed_speed, observed_accel, floor)),
-        }
-    # Freezing.
-    frac, t_freeze, frozen, note = _frozen_fraction(rel, obs, fps, stats)
-    values["freezing"] = {"frozen_fraction": frac, "freeze_time_s": t_freeze}
-    frame["freezing"] = frozen.astype(float)
+    base_jerk = max(x.stats.jerk_ref, noise_floor)
+    if not (len(jerk) and base_jerk > 0):
+        return _Measured()
+    values = {
+        "jerk": float(jerk.mean()),
+        "observed_jerk": noise_floor,
+        "jerk_ratio": float(jerk.mean() / base_jerk),
+    }
+    return _Measured(values, np.concatenate([np.full(3, np.nan), jerk / base_jerk]))
+
+
+@_metric("discontinuity")
+def _discontinuity(x: _Input) -> _Measured:
+    """The jump at the first forecast frame."""
+    s, obs, fps = x.s, x.obs, x.s.fps
+    if obs < 2:
+        return _Measured()
+    p = s.positions if s.has_root else s.rel
+    jump = np.linalg.norm(p[obs] - 2 * p[obs - 1] + p[obs - 2], axis=-1).mean()
+    observed_speed = _speeds(p[:obs], fps).mean() / fps
+    # The observed frames' own mean second difference: a tracker's noise floor, which a real
+    # continuation's first frame shows too.
+    observed_accel = (
+        np.linalg.norm(np.diff(p[:obs], 2, axis=0), axis=-1).mean() if obs >= 3 else 0.0
+    )
+    floor = SPEED_FLOOR * x.stats.speed_mean / fps
+    return _Measured({
+        "jump": float(jump),
+        "observed_step": float(observed_speed),
+        "observed_accel": float(observed_accel),
+        "ratio": float(jump / max(observed_speed, observed_accel, floor)),
+    })  # fmt: skip
+
+
+@_metric("freezing")
+def _freezing(x: _Input) -> _Measured:
+    rel, obs, fps = x.s.rel, x.obs, x.s.fps
+    frac, t_freeze, frozen, note = _frozen_fraction(rel, obs, fps, x.stats)
+    values = {"frozen_fraction": frac, "freeze_time_s": t_freeze}
     energy = (_speeds(rel[max(obs - 1, 0) :], fps) ** 2).mean(axis=1)
-    if len(energy) and stats.energy_mean > 0:
-        values["freezing"]["energy_ratio"] = float(energy.mean() / stats.energy_mean)
-    if note:
-        notes.append(f"freezing: {note}")
-    # Bone lengths (position-space forecasts).
-    if P.bone_drift is not None:
-        # Tracked input changes bone lengths from frame to frame (noise, and the skeleton's
-        # lengths are a median over other animals), so the forecast is judged on how far each
-        # bone's length moves away from its mean over the observed frames: noise averages out
-        # over the frames, a stretch does not.
-        rest = ctx.skeleton.lengths[1:]
-        base = s.bone_lengths[:obs].mean(axis=0) if obs else rest[rest > 1e-9]
-        change = np.abs(P.bone_lengths / base - 1.0)  # (T, B)
-        stretch = np.abs(P.bone_lengths.mean(axis=0) / base - 1.0).mean()
-        observed_drift = float(s.bone_drift[:obs].mean()) if obs else 0.0
-        values["bone_length"] = {
-            "mean_drift": float(P.bone_drift.mean()),
-            "max_drift": float(P.bone_drift.max()),
-            "observed_drift": observed_drift,
-            "stretch": float(stretch),
-            "noise_ok": STRETCH_NOISE * observed_drift,
-            "joint_residual_rel": float(P.joint_residual.mean() / ctx.size),
-        }
-        frame["bone_length"] = change.mean(axis=1)
-    # Spectrum.
-    blocks = _blocks(rel[obs:], fps)
-    if len(blocks) and len(stats.blocks):
-        # Only features that move in the forecast: a motionless one has no spectrum (that is
-        # the freezing metric's business, not a spectral mismatch).
-        moving = fmetrics.varying_channels(blocks)
-        if np.any(moving):
-            kl = fmetrics.ps_kl(blocks, stats.blocks, channels=moving)
-            values["spectrum"] = {"kl": float(kl), "features": int(moving.sum())}
-        else:
-            notes.append("spectrum: nothing moves in the forecast")
-    # Ground and dynamics.
-    if s.lowest is not None:
-        base = s.lowest[:obs].min() if obs else ctx.floor
-        h = P.lowest - base
-        tol = ctx.unit(FLOAT_TOLERANCE_M)
-        pen = np.maximum(-h - stats.ground_allowance, 0.0)
-        flt = np.maximum(h - tol, 0.0)
-        values["ground_penetration"] = {
-            "rate": float(np.mean(pen > tol)),
-            "mean_depth_rel": float(pen.mean() / ctx.size),
-            "max_depth_rel": float(pen.max() / ctx.size),
-        }
-        values["floating"] = {
-            "rate": float(np.mean(flt > 0)),
-            "mean_height_rel": float(flt.mean() / ctx.size),
-            "max_height_rel": float(flt.max() / ctx.size),
-        }
-        frame["ground_penetration"] = pen / ctx.size
-        frame["floating"] = flt / ctx.size
-        k = max(1, int(round(SKID_INTERVAL_S * fps)))
-        if len(ctx.feet) and obs + T > k:
-            first = max(obs - k, 0)
-            feet = s.positions[first:, ctx.feet]
-            fh = feet @ ctx.up - base
-            horiz = feet - fh[..., None] * ctx.up
-            speed = np.linalg.norm(horiz[k:] - horiz[:-k], axis=-1) * fps / k
-            low = fh < ctx.unit(CONTACT_HEIGHT_M)
-            skid = np.any(low[k:] & low[:-k] & (speed > ctx.unit(SKID_SPEED_M_S)), axis=1)
-            skid = skid[-T:]
-            values["foot_skating"] = {"ratio": float(skid.mean())}
-            frame["foot_skating"] = np.concatenate([np.zeros(T - len(skid)), skid.astype(float)])
-        r = P.force_ratio
-        if r is not None and np.any(np.isfinite(r)):
-            thr = stats.force_p99 if np.isfinite(stats.force_p99) else np.inf
-            finite = r[np.isfinite(r)]
-            values["root_force"] = {
-                "mean_ratio": float(finite.mean()),
-                "max_ratio": float(finite.max()),
-                "excess_rate": float(np.mean(finite > thr)),
-            }
-            frame["root_force"] = np.where(np.isfinite(r), (r > thr).astype(float), np.nan)
-    elif ctx.ground and not s.has_root:
-        notes.append("ground metrics: the rollout has no root trajectory")
-    return Evaluation(values, frame, notes)
+    if len(energy) and x.stats.energy_mean > 0:
+        values["energy_ratio"] = float(energy.mean() / x.stats.energy_mean)
+    return _Measured(values, frozen.astype(float), (f"freezing: {note}",) if note else ())
+
+
+@_metric("bone_length")
+def _bone_length(x: _Input) -> _Measured:
+    """Position-space forecasts only. Tracked input changes bone lengths from frame to frame
+    (noise, and the skeleton's lengths are a median over other animals), so the forecast is
+    judged on how far each bone's length moves away from its mean over the observed frames:
+    noise averages out over the frames, a stretch does not."""
+    s, P, obs = x.s, x.P, x.obs
+    if P.bone_drift is None:
+        return _Measured()
+    rest = x.ctx.skeleton.lengths[1:]
+    base = s.bone_lengths[:obs].mean(axis=0) if obs else rest[rest > 1e-9]
+    change = np.abs(P.bone_lengths / base - 1.0)  # (T, B)
+    stretch = np.abs(P.bone_lengths.mean(axis=0) / base - 1.0).mean()
+    observed_drift = float(s.bone_drift[:obs].mean()) if obs else 0.0
+    values = {
+        "mean_drift": float(P.bone_drift.mean()),
+        "max_drift": float(P.bone_drift.max()),
+        "observed_drift": observed_drift,
+        "stretch": float(stretch),
+        "noise_ok": STRETCH_NOISE * observed_drift,
+        "joint_residual_rel": float(P.joint_residual.mean() / x.ctx.size),
+    }
+    return _Measured(values, change.mean(axis=1))
+
+
+@_metric("spectrum")
+def _spectrum(x: _Input) -> _Measured:
+    blocks = _blocks(x.s.rel[x.obs :], x.s.fps)
+    if not (len(blocks) and len(x.stats.blocks)):
+        return _Measured()
+    # Only features that move in the forecast: a motionless one has no spectrum (that is the
+    # freezing metric's business, not a spectral mismatch).
+    moving = fmetrics.varying_channels(blocks)
+    if not np.any(moving):
+        return _Measured(notes=("spectrum: nothing moves in the forecast",))
+    kl = fmetrics.ps_kl(blocks, x.stats.blocks, channels=moving)
+    return _Measured({"kl": float(kl), "features": int(moving.sum())})
+
+
+def _floor_height(x: _Input) -> float:
+    """The floor under the observed frames (the model's without them)."""
+    return x.s.lowest[: x.obs].min() if x.obs else x.ctx.floor
+
+
+@_metric("ground_penetration")
+def _ground_penetration(x: _Input) -> _Measured:
+    if x.s.lowest is None:
+        if x.ctx.ground and not x.s.has_root:
+            return _Measured(notes=("ground metrics: the rollout has no root trajectory",))
+        return _Measured()
+    h = x.P.lowest - _floor_height(x)
+    tol = x.ctx.unit(FLOAT_TOLERANCE_M)
+    pen = np.maximum(-h - x.stats.ground_allowance, 0.0)
+    return _Measured({
+        "rate": float(np.mean(pen > tol)),
+        "mean_depth_rel": float(pen.mean() / x.ctx.size),
+        "max_depth_rel": float(pen.max() / x.ctx.size),
+    }, pen / x.ctx.size)  # fmt: skip
+
+
+@_metric("floating")
+def _floating(x: _Input) -> _Measured:
+    if x.s.lowest is None:
+        return _Measured()
+    h = x.P.lowest - _floor_height(x)
+    flt = np.maximum(h - x.ctx.unit(FLOAT_TOLERANCE_M), 0.0)
+    return _Measured({
+        "rate": float(np.mean(flt > 0)),
+        "mean_height_rel": float(flt.mean() / x.ctx.size),
+        "max_height_rel": float(flt.max() / x.ctx.size),
+    }, flt / x.ctx.size)  # fmt: skip
+
+
+@_metric("foot_skating")
+def _foot_skating(x: _Input) -> _Measured:
+    s, ctx, obs, T, fps = x.s, x.ctx, x.obs, x.frames, x.s.fps
+    k = max(1, int(round(SKID_INTERVAL_S * fps)))
+    if s.lowest is None or not len(ctx.feet) or obs + T <= k:
+        return _Measured()
+    feet = s.positions[max(obs - k, 0) :, ctx.feet]
+    fh = feet @ ctx.up - _floor_height(x)
+    horiz = feet - fh[..., None] * ctx.up
+    speed = np.linalg.norm(horiz[k:] - horiz[:-k], axis=-1) * fps / k
+    low = fh < ctx.unit(CONTACT_HEIGHT_M)
+    skid = np.any(low[k:] & low[:-k] & (speed > ctx.unit(SKID_SPEED_M_S)), axis=1)[-T:]
+    per_frame = np.concatenate([np.zeros(T - len(skid)), skid.astype(float)])
+    return _Measured({"ratio": float(skid.mean())}, per_frame)
+
+
+@_metric("root_force")
+def _root_force(x: _Input) -> _Measured:
+    r = x.P.force_ratio
+    if x.s.lowest is None or r is None or not np.any(np.isfinite(r)):
+        return _Measured()
+    thr = x.stats.force_p99 if np.isfinite(x.stats.force_p99) else np.inf
+    finite = r[np.isfinite(r)]
+    values = {
+        "mean_ratio": float(finite.mean()),
+        "max_ratio": float(finite.max()),
+        "excess_rate": float(np.mean(finite > thr)),
+    }
+    return _Measured(values, np.where(np.isfinite(r), (r > thr).astype(float), np.nan))
+
+
+assert list(METRICS) == list(TERMS), "every score term needs its metric, in TERMS order"
+
+
+def evaluate(s: Series, obs: int, stats: ReferenceStats, ctx: Context) -> Evaluation:
+    """Every metric on the predicted frames ``obs:`` of a series (``obs`` observed before)."""
+    P = s.slice(obs, len(s.positions))
+    if len(P.positions) < 1:
+        raise UserError("rollout has no predicted frames")
+    x = _Input(s, P, obs, stats, ctx)
+    ev = Evaluation({}, {}, [])
+    for term, metric in METRICS.items():
+        m = metric(x)
+        if m.values is not None:
+            ev.values[term] = m.values
+        if m.frame is not None:
+            ev.frame[term] = m.frame
+        ev.notes.extend(m.notes)
+    return ev
 
 
 def _second_values(ev: Evaluation, s: Series, obs: int, stats: ReferenceStats) -> list[dict]:
@@ -244,7 +337,7 @@ def _second_values(ev: Evaluation, s: Series, obs: int, stats: ReferenceStats) -
         for term, per_frame in ev.frame.items():
             x = per_frame[sl]
             x = x[np.isfinite(x)]
-            values[term] = {TERMS[term][0]: float(x.mean()) if x.size else None}
+            values[term] = {TERMS[term].key: float(x.mean()) if x.size else None}
         block = rel[None, sl].reshape(1, B, -1)
         moving = fmetrics.varying_channels(block)
         if len(stats.blocks) and np.any(moving):
