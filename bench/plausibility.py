@@ -40,13 +40,14 @@ import numpy as np
 
 from bench import sources as real_sources
 from bench.arguments import positive_int
+from forecast import poses
 from forecast import skeleton as skeletons
 from forecast.errors import UserError
 from forecast.lie import minimal_rotation
 from forecast.motion import Motion
 from forecast.rollout import Rollout, write_atomic
 from forecast.skeleton import Skeleton
-from sim import mjcf, poses
+from sim import mjcf
 from sim import plausibility as pl
 from sim import reference as references
 from sim.report import json_safe

@@ -38,6 +38,7 @@ from pathlib import Path
 from typing import Any
 
 from bench.arguments import positive_int
+from forecast import poses
 
 TARGET_PER_50S = 45.0
 OBSERVED = 50
@@ -56,7 +57,7 @@ def _rollouts(frames: int, bodies: int) -> list:
 
     sk = skeletons.get("h36m")
     expmap = synthetic.human_walk(seed=0, frames=OBSERVED + frames, fps=FPS)
-    free = kinematics.pack(kinematics.expmap_to_lie(expmap, sk), sk)
+    free = kinematics.pack(poses.expmap_to_lie(expmap, sk), sk)
     observed, truth = free[:OBSERVED], free[OBSERVED:]
     rng = np.random.default_rng(0)
     drift = np.cumsum(rng.normal(0.0, 0.004, truth.shape), axis=0)

@@ -36,13 +36,13 @@ from pathlib import Path
 
 import numpy as np
 
-from forecast import datasets
+from forecast import datasets, poses
 from forecast import skeleton as skeletons
 from forecast.errors import UserError
 from forecast.motion import Motion
 from forecast.rollout import Rollout
 from forecast.skeleton import Skeleton
-from sim import mjcf, poses
+from sim import mjcf
 from sim import plausibility as pl
 from sim import reference as references
 

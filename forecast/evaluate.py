@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from forecast import datasets, kinematics, lie, metrics
+from forecast import datasets, kinematics, lie, metrics, poses
 from forecast import threads as torch_threads
 from forecast.cli import add_threads_option
 from forecast.datasets.base import WindowSet
@@ -87,8 +87,8 @@ def root_frame_positions(full_lie: np.ndarray, skeleton: Skeleton) -> np.ndarray
 
 def positions_in_root_frame(positions: np.ndarray, skeleton: Skeleton) -> np.ndarray:
     """Same as :func:`root_frame_positions` for raw joint positions (may stretch bones): the
-    root frame is the one :func:`~forecast.kinematics.positions_to_lie` fits."""
-    root = kinematics.positions_to_lie(positions, skeleton)[..., 0, :3]
+    root frame is the one :func:`~forecast.poses.positions_to_lie` fits."""
+    root = poses.positions_to_lie(positions, skeleton)[..., 0, :3]
     R = lie.so3_exp(root)
     rel = positions - positions[..., :1, :]
     return np.einsum("...ji,...kj->...ki", R, rel)

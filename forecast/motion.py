@@ -7,7 +7,7 @@ from functools import cached_property
 
 import numpy as np
 
-from forecast import kinematics
+from forecast import kinematics, poses
 from forecast.errors import DataError
 from forecast.skeleton import Skeleton
 
@@ -68,11 +68,11 @@ class Motion:
     @cached_property
     def lie(self) -> np.ndarray:
         """Full Lie form ``(T, J, 6)``; from positions, a chain's root rolls level with the
-        recording's floor (:func:`~forecast.kinematics.floor_normal`)."""
+        recording's floor (:func:`~forecast.poses.floor_normal`)."""
         if self.expmap is not None:
-            return kinematics.expmap_to_lie(self.expmap, self.skeleton)
-        up = kinematics.floor_normal(self.positions, self.skeleton)
-        return kinematics.positions_to_lie(self.positions, self.skeleton, up)
+            return poses.expmap_to_lie(self.expmap, self.skeleton)
+        up = poses.floor_normal(self.positions, self.skeleton)
+        return poses.positions_to_lie(self.positions, self.skeleton, up)
 
     @cached_property
     def free(self) -> np.ndarray:

@@ -5,8 +5,8 @@ each ball joint's the quaternion of ``exp(omega_j)``; after ``mj_kinematics`` th
 (``data.xpos``) are the joint positions of :func:`forecast.kinematics.lie_to_positions`.
 
 Position-space rollouts (forecasters that output joint positions, which may stretch bones) are
-fitted onto the skeleton with the fit of :func:`forecast.kinematics.positions_to_lie`, restricted
-to the skeleton's degrees of freedom (:func:`sim.poses.from_positions`); what the fit cannot
+fitted onto the skeleton with the fit of :func:`forecast.poses.positions_to_lie`, restricted
+to the skeleton's degrees of freedom (:func:`forecast.poses.from_positions`); what the fit cannot
 represent is reported, not hidden (:class:`PositionFit`: per-frame bone-length drift and joint
 residual).
 """
@@ -18,12 +18,13 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from forecast import poses
 from forecast.errors import UserError
 from forecast.motion import Motion
+from forecast.poses import Pose
 from forecast.rollout import Rollout
 from forecast.skeleton import Skeleton
-from sim import mjcf, poses
-from sim.poses import Pose
+from sim import mjcf
 
 
 @dataclass(frozen=True)
@@ -118,12 +119,12 @@ def qpos_from_pose(pose: Pose, model: mujoco.MjModel) -> np.ndarray:
     if pose.quats is not None:
         qpos[:, lay.root + 3 : lay.root + 7] = pose.quats[:, 0]
     else:
-        qpos[:, lay.root + 3 : lay.root + 7] = poses.quaternions(pose.rotations[:, 0])
+        qpos[:, lay.root + 3 : lay.root + 7] = poses.rotmat_to_quat(pose.rotations[:, 0])
     if len(lay.joints):
         if pose.quats is not None:
             quats = pose.quats[:, lay.joints]
         else:
-            quats = poses.quaternions(pose.rotations[:, lay.joints])
+            quats = poses.rotmat_to_quat(pose.rotations[:, lay.joints])
         cols = lay.addresses[:, None] + np.arange(4)
         qpos[:, cols.reshape(-1)] = quats.reshape(T, -1)
     return qpos
@@ -135,10 +136,10 @@ def pose_from_qpos(qpos: np.ndarray, model: mujoco.MjModel, skeleton: Skeleton) 
     qpos = np.asarray(qpos, dtype=np.float64)
     T = len(qpos)
     R = np.broadcast_to(np.asarray(skeleton.rest_rotation), (T, skeleton.num_joints, 3, 3)).copy()
-    R[:, 0] = poses.rotations_from_quaternions(qpos[:, lay.root + 3 : lay.root + 7])
+    R[:, 0] = poses.quat_to_rotmat(qpos[:, lay.root + 3 : lay.root + 7])
     if len(lay.joints):
         cols = lay.addresses[:, None] + np.arange(4)
-        R[:, lay.joints] = poses.rotations_from_quaternions(qpos[:, cols])
+        R[:, lay.joints] = poses.quat_to_rotmat(qpos[:, cols])
     return Pose(skeleton, qpos[:, lay.root : lay.root + 3].copy(), R)
 
 
@@ -150,7 +151,7 @@ def _welded_deviation(pose: Pose) -> float:
     rest = np.asarray(sk.rest_rotation)[fixed]
     D = np.swapaxes(rest, -1, -2) @ pose.rotations[:, fixed]
     # From the quaternion (arccos of the trace is blind below ~1e-8 rad).
-    return float(poses.quaternion_angles(poses.quaternions(D)).max())
+    return float(poses.quat_angle(poses.rotmat_to_quat(D)).max())
 
 
 def trajectory(

@@ -68,14 +68,13 @@ import mujoco
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from forecast import kinematics
+from forecast import kinematics, poses
 from forecast import lie as lie_maps
 from forecast import skeleton as skeletons
 from forecast.errors import UserError
 from forecast.motion import Motion
 from forecast.rollout import write_atomic
 from forecast.skeleton import Skeleton
-from sim import poses
 from sim import reference as references
 
 MODEL_VERSION = 1
@@ -352,7 +351,7 @@ def compute_ranges(
     """Per-DoF ranges of every moving joint (see the module docstring for the rules).
 
     ``reference_rotations``: ``(N, J, 3, 3)`` relative bone-frame rotations of real motion on
-    ``skeleton`` (:class:`sim.poses.Pose`), or None (then only cited limits exist: human
+    ``skeleton`` (:class:`forecast.poses.Pose`), or None (then only cited limits exist: human
     built-ins keep those, other skeletons get no ranges). ``twist_known``: False where they
     were fitted to joint tracks, which show no twist: then a 3-DoF joint's twist is not
     checked."""
@@ -488,7 +487,7 @@ def _neutral_lie(skeleton: Skeleton, base: str | None) -> np.ndarray:
         e = references.neutral_expmap(skeletons.get(base))
     else:
         e = np.zeros(3 + 3 * skeleton.num_joints)
-    return kinematics.expmap_to_lie(e, skeleton)
+    return poses.expmap_to_lie(e, skeleton)
 
 
 def _bones(skeleton: Skeleton) -> list[tuple[int, int]]:
@@ -645,12 +644,6 @@ def _short(x: float, digits: int = 4) -> str:
     return f"{float(x):.{digits}g}"
 
 
-def _quat(R: np.ndarray) -> np.ndarray:
-    x, y, z, w = Rotation.from_matrix(R).as_quat()
-    q = np.array([w, x, y, z])
-    return q if q[0] >= 0 else -q
-
-
 def _comment(text: str) -> str:
     return text.replace("--", "- -")
 
@@ -674,9 +667,9 @@ def _neutral_qpos(skeleton: Skeleton, species: Species, ball_joints: list[int]) 
         - species.up * (E[:3, 3] @ species.up)
         + species.up * (species.floor - low + positions[0] @ species.up)
     )
-    q = [t, _quat(E[:3, :3])]
+    q = [t, poses.rotmat_to_quat(E[:3, :3])]
     for j in ball_joints:
-        q.append(_quat(Rotation.from_rotvec(lie[j, :3]).as_matrix()))
+        q.append(poses.rotmat_to_quat(lie_maps.so3_exp(lie[j, :3])))
     return np.concatenate(q)
 
 
@@ -864,7 +857,7 @@ def _body_xml(
     else:
         attrs += f' pos="{_vec(sk.bone_t[j], sk.size)}"'
         if sk.dof[j] == 0:
-            q = _quat(sk.rest_rotation[j])
+            q = poses.rotmat_to_quat(sk.rest_rotation[j])
             if not np.allclose(q, [1, 0, 0, 0], rtol=0, atol=1e-15):
                 attrs += f' quat="{_vec(q)}"'
     out = [f"{indent}<body {attrs}>"]

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from forecast import poses
 from forecast import skeleton as skeletons
 from forecast.errors import DataError, UserError
 from forecast.lie import minimal_rotation
@@ -368,10 +369,9 @@ H36M_MARGINALS = Path("h36m_marginals") / "h36m_train_marginals.npz"
 
 
 def h36m_marginal_rotations(data_dir: str | Path) -> np.ndarray | None:
-    """``(N, J, 3, 3)`` relative bone-frame rotations (:class:`sim.poses.Pose` convention) of
+    """``(N, J, 3, 3)`` relative bone-frame rotations (:class:`forecast.poses.Pose` convention) of
     the H3.6M marginal samples in ``data_dir``, or None where the file is absent. Row ``n`` is
     no pose: only each joint's column is a sample of real H3.6M, so use it joint by joint."""
-    from sim import poses
 
     path = Path(data_dir) / H36M_MARGINALS
     if not path.is_file():

@@ -17,9 +17,10 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from forecast import poses
 from forecast.errors import UserError
 from forecast.skeleton import Skeleton
-from sim import drive, framing, mjcf, poses, shapes
+from sim import drive, framing, mjcf, shapes
 
 # A neutral slate floor: every body colour stands out on it, the near-white most.
 FLOOR_RGB = ((0.17, 0.19, 0.22), (0.25, 0.27, 0.31))
@@ -80,7 +81,7 @@ def _floor(model: mujoco.MjModel, size: float, half: float, centre: np.ndarray,
         return
     up = _up(model)
     model.geom_pos[floor] = centre - (centre @ up - height) * up
-    model.geom_quat[floor] = poses.quaternions(_level_frame(up))
+    model.geom_quat[floor] = poses.rotmat_to_quat(_level_frame(up))
     # The third size is the spacing of the quads the plane is drawn with: two a side.
     model.geom_size[floor] = (half, half, half)
     mat = model.geom_matid[floor]

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from sim import poses
+from forecast import poses
 
 # Materials: the body takes the panel's colour, accents (fins) a lighter tint of it; eyes
 # and the mouse's pink skin keep theirs.
@@ -127,7 +127,7 @@ def _pack(parts: list[Part], items: list[tuple[np.ndarray, np.ndarray]]) -> Plac
                      (p.size[0], p.size[0], p.size[1] + p.size[0]) for p in parts])  # fmt: skip
     corners = np.einsum("tkij,kcj->tkci", axes, _CORNERS[None] * half[:, None])
     outline = (pos[:, :, None] + corners).reshape(len(pos), -1, 3)
-    return Placed(pos, poses.quaternions(axes), outline)
+    return Placed(pos, poses.rotmat_to_quat(axes), outline)
 
 
 # ---------------------------------------------------------------------- fish

@@ -41,10 +41,11 @@ import numpy as np
 from tqdm import tqdm
 
 from forecast import cli as limits
+from forecast import poses
 from forecast.errors import UserError
 from forecast.fileio import temporary_beside
 from forecast.rollout import Rollout
-from sim import drive, framing, overlay, poses, shapes
+from sim import drive, framing, overlay, shapes
 from sim.offscreen import open_renderer
 from sim.scene import Scene, build
 

@@ -9,7 +9,7 @@ import json
 import numpy as np
 import pytest
 
-from forecast import datasets, kinematics
+from forecast import datasets, kinematics, poses
 from forecast import skeleton as skeletons
 from forecast.datasets import asfamc, bvh, npz
 from forecast.errors import DataError
@@ -73,7 +73,7 @@ def test_bvh_real_files_reproduce_their_forward_kinematics(data_dir, stem, frame
     expected = _plain_bvh_fk(nodes, data[pick])
     np.testing.assert_allclose(kinematics.expmap_to_positions(m.expmap[pick], sk), expected,
                                atol=1e-9)  # fmt: skip
-    lie = kinematics.expmap_to_lie(m.expmap[pick], sk)
+    lie = poses.expmap_to_lie(m.expmap[pick], sk)
     np.testing.assert_allclose(kinematics.lie_to_positions(lie, sk), expected, atol=1e-9)
 
 

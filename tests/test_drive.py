@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from forecast import kinematics
+from forecast import kinematics, poses
 from forecast import skeleton as skeletons
 from forecast.rollout import Rollout
-from sim import drive, mjcf, poses
+from sim import drive, mjcf
 from sim import plausibility as pl
 from sim import reference as references
 
@@ -50,7 +50,7 @@ def test_random_h36m_poses_drive_exactly() -> None:
     for j in range(sk.num_joints):
         if sk.dof[j]:
             e[:, 3 + 3 * j : 6 + 3 * j] = rng.normal(size=(64, 3)) * 1.2
-    lie = kinematics.expmap_to_lie(e, sk)
+    lie = poses.expmap_to_lie(e, sk)
     traj = drive.drive_lie(lie, sk, 25.0)
     _exact(traj, lie)
     assert traj.welded_deviation < 1e-12
@@ -89,28 +89,33 @@ def test_numpy_poses_match_forecast_kinematics() -> None:
     np.testing.assert_allclose(again.rotations, pose.rotations, atol=1e-9)
     np.testing.assert_allclose(again.root, pose.root, atol=1e-9 * sk.size)
     R = Rotation.random(500, random_state=1).as_matrix()
-    q = poses.quaternions(R)
-    np.testing.assert_allclose(poses.rotations_from_quaternions(q), R, atol=1e-12)
+    q = poses.rotmat_to_quat(R)
+    np.testing.assert_allclose(poses.quat_to_rotmat(q), R, atol=1e-12)
 
 
 @pytest.mark.parametrize("name", skeletons.BUILTINS)
 def test_position_fit_respects_the_degrees_of_freedom(name: str) -> None:
-    """Positions on the skeleton are fitted exactly with every 0-DoF joint at rest, so the free
-    vector of the fit gives the same positions (kinematics.positions_to_lie rotates fixed joints
-    that have children, which the free vector drops: see the module docs)."""
+    """Positions on the skeleton are fitted exactly; on any positions every 0-DoF joint stays
+    exactly at rest, so the free vector of the fit gives the fitted positions, and the Lie form
+    of the fit is the pose's (one fit for data and simulation)."""
     sk = skeletons.get(name)
     rng = np.random.default_rng(12)
     free = rng.normal(size=(20, sk.num_free)) * 0.5
     P = kinematics.free_to_positions(free, sk)
     pose = poses.from_positions(P, sk)
     np.testing.assert_allclose(poses.positions(pose), P, atol=1e-9 * sk.size)
+    noisy = P + rng.normal(size=P.shape) * 0.01 * sk.size
+    pose = poses.from_positions(noisy, sk)
+    fixed = [j for j in range(1, sk.num_joints) if sk.dof[j] == 0]
+    assert np.array_equal(pose.rotations[:, fixed], np.broadcast_to(sk.rest_rotation[fixed],
+                          pose.rotations[:, fixed].shape))  # fmt: skip
+    fitted = poses.positions(pose)
     packed = kinematics.pack(poses.to_lie(pose), sk)
-    np.testing.assert_allclose(kinematics.free_to_positions(packed, sk), P, atol=1e-9 * sk.size)
-    if name in ("fish", "mouse"):  # no fixed joint with children: positions_to_lie's own fit
-        noisy = P + rng.normal(size=P.shape) * 0.01 * sk.size
-        ours = poses.positions(poses.from_positions(noisy, sk))
-        theirs = kinematics.lie_to_positions(kinematics.positions_to_lie(noisy, sk), sk)
-        np.testing.assert_allclose(ours, theirs, atol=1e-9 * sk.size)
+    np.testing.assert_allclose(kinematics.free_to_positions(packed, sk), fitted,
+                               atol=1e-9 * sk.size)  # fmt: skip
+    lie = poses.positions_to_lie(noisy.reshape(4, 5, sk.num_joints, 3), sk)
+    np.testing.assert_allclose(kinematics.lie_to_positions(lie, sk).reshape(fitted.shape), fitted,
+                               atol=1e-9 * sk.size)  # fmt: skip
 
 
 def test_velocities_are_mujocos_differences() -> None:

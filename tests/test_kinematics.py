@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from forecast import kinematics as K
+from forecast import poses
 from forecast import skeleton as S
 from forecast import skeleton as skeletons
 
@@ -95,7 +96,7 @@ def test_positions_lie_positions_is_identity(name):
     sk = S.get(name)
     rng = np.random.default_rng(10)
     P = K.free_to_positions(random_free(sk, rng), sk)
-    lie_params = K.positions_to_lie(P, sk)
+    lie_params = poses.positions_to_lie(P, sk)
     assert np.abs(K.lie_to_positions(lie_params, sk) - P).max() <= REL * sk.size
     # Joints that cannot move stay at rest: the free vector alone reproduces the pose.
     through_free = K.free_to_positions(K.pack(lie_params, sk), sk)
@@ -106,7 +107,7 @@ def test_positions_lie_positions_is_identity(name):
 def test_expmap_lie_expmap_is_identity(name):
     sk = S.get(name)
     em = random_expmap(sk, np.random.default_rng(11))
-    lie_params = K.expmap_to_lie(em, sk)
+    lie_params = poses.expmap_to_lie(em, sk)
     back = K.lie_to_expmap(lie_params, sk)
     assert np.abs(back[:, 3:] - em[:, 3:]).max() <= REL
     assert np.abs(back[:, :3] - em[:, :3]).max() <= REL * sk.size
@@ -128,7 +129,7 @@ def test_fk_matches_the_literature_row_vector_fk(name):
     em = random_expmap(sk, np.random.default_rng(13), n=5)
     expected = literature_fk(em, sk.offsets, sk.parents)
     assert np.abs(K.expmap_to_positions(em, sk) - expected).max() <= REL * sk.size
-    via_lie = K.lie_to_positions(K.expmap_to_lie(em, sk), sk)
+    via_lie = K.lie_to_positions(poses.expmap_to_lie(em, sk), sk)
     assert np.abs(via_lie - expected).max() <= REL * sk.size
 
 
@@ -142,7 +143,7 @@ def test_pack_unpack_and_free_vector():
     # Constant numbers: 0-DoF joints keep their rest rotation, so the free vector of the rest
     # pose (all exp-maps zero) unpacks to the skeleton's own rest offsets.
     rest_em = np.zeros(3 + 3 * sk.num_joints)
-    rest_free = K.pack(K.expmap_to_lie(rest_em, sk), sk)
+    rest_free = K.pack(poses.expmap_to_lie(rest_em, sk), sk)
     rest = K.free_to_positions(rest_free, sk)
     assert np.abs(rest - K.expmap_to_positions(rest_em, sk)).max() <= 1e-9
 
@@ -151,7 +152,7 @@ def test_two_dof_bones_have_no_twist():
     sk = S.get("fish")
     rng = np.random.default_rng(15)
     P = K.free_to_positions(random_free(sk, rng), sk)
-    lie_params = K.positions_to_lie(P, sk)
+    lie_params = poses.positions_to_lie(P, sk)
     assert np.abs(lie_params[..., 1:, 0]).max() <= 1e-12
 
 
@@ -175,7 +176,7 @@ def test_torch_path_is_differentiable_and_matches_numpy():
 def test_shape_errors_name_the_problem():
     sk = S.get("mouse")
     with pytest.raises(K.ShapeError, match=r"expected shape \(\.\.\., 5, 3\) for skeleton 'mouse'"):
-        K.positions_to_lie(np.zeros((4, 6, 3)), sk)
+        poses.positions_to_lie(np.zeros((4, 6, 3)), sk)
     with pytest.raises(K.ShapeError, match="free Lie parameters"):
         K.unpack(np.zeros(11), sk)
 
@@ -201,10 +202,10 @@ def test_real_animal_tracks_round_trip(data_dir, species, train, test):
         species.lower(), np.concatenate([tracks[s] for s in train]), units="data"
     )
     raw = tracks[test]
-    lie_params = K.positions_to_lie(raw, sk)
+    lie_params = poses.positions_to_lie(raw, sk)
     fitted = K.lie_to_positions(lie_params, sk)
     # Exactness: the fixed-length poses are reproduced through the Lie form.
-    again = K.lie_to_positions(K.positions_to_lie(fitted, sk), sk)
+    again = K.lie_to_positions(poses.positions_to_lie(fitted, sk), sk)
     median_bone = float(np.median(sk.lengths[1:]))
     assert np.abs(again - fitted).max() <= 1e-6 * median_bone
     # Bone directions are those of the recording.
@@ -229,7 +230,7 @@ def test_real_cmu_expmap_round_trip(data_dir):
     for f in files:
         em = np.loadtxt(f, delimiter=",")[::2]
         em[:, :3] *= 70.0  # ASF units -> the skeleton's units
-        lie_params = K.expmap_to_lie(em, sk)
+        lie_params = poses.expmap_to_lie(em, sk)
         P = K.expmap_to_positions(em, sk)
         P_lie = K.lie_to_positions(lie_params, sk)
         worst_joint = max(worst_joint, np.abs(P_lie - P).max())

@@ -15,10 +15,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from forecast import kinematics
+from forecast import kinematics, poses
 from forecast import skeleton as skeletons
 from forecast.motion import Motion
-from sim import mjcf, poses
+from sim import mjcf
 from sim import reference as references
 from sim.cli import main
 
@@ -260,7 +260,7 @@ def test_model_of_a_lie_pose_is_exact_for_a_generic_tree() -> None:
     e = rng.normal(size=(20, 3 + 21)) * 0.7
     e[:, 3 + 3 * 3 : 6 + 3 * 3] = 0  # 0-DoF joints do not move
     e[:, 3 + 3 * 6 :] = 0
-    lie = kinematics.expmap_to_lie(e, sk)
+    lie = poses.expmap_to_lie(e, sk)
     from sim import drive
 
     traj = drive.trajectory(poses.from_lie(lie, sk), 25.0, model=model)

@@ -14,9 +14,10 @@ import pytest
 
 from bench import plausibility as bench
 from bench import sources as real_sources
+from forecast import poses
 from forecast import skeleton as skeletons
 from forecast.rollout import Rollout
-from sim import drive, mjcf, poses
+from sim import drive, mjcf
 from sim import plausibility as pl
 from sim import reference as references
 from sim.cli import main

@@ -10,7 +10,7 @@ import imageio_ffmpeg
 import numpy as np
 import pytest
 
-from forecast import kinematics, shipped
+from forecast import kinematics, poses, shipped
 from forecast import skeleton as skeletons
 from forecast.datasets import load_path
 from forecast.datasets.animals import read_tracks
@@ -34,7 +34,7 @@ def cmu_rollout(data_dir: Path) -> Rollout:
     path = data_dir / "cmu_mocap_expmap" / "test" / "walking" / "walking_1.txt"
     data = np.loadtxt(path, delimiter=",")[::2][:30]
     data[:, :3] *= 70.0
-    free = kinematics.pack(kinematics.expmap_to_lie(data, sk), sk)
+    free = kinematics.pack(poses.expmap_to_lie(data, sk), sk)
     rng = np.random.default_rng(0)
     forecast = free[10:] + np.cumsum(rng.normal(0.0, 0.02, free[10:].shape), axis=0)
     return Rollout(sk, 30.0, free[:10], forecast, "noisy", ground_truth=free[10:])

@@ -4,7 +4,7 @@ jump in a training target that the recorded motion does not have."""
 import numpy as np
 import pytest
 
-from forecast import datasets, kinematics, lie
+from forecast import datasets, kinematics, lie, poses
 from forecast import skeleton as S
 from forecast.forecaster import Forecaster
 from forecast.rootframe import ball_joint_columns, from_root_frame, to_root_frame, unwrap_rotvecs
@@ -89,7 +89,7 @@ def test_a_chain_turning_through_pi_keeps_its_root_frame_continuous():
         lie.so3_exp(heading[:, None] * [0.0, 0.0, 1.0]) @ lie.so3_exp(pitch[:, None] * [0, 1, 0])
     )
     positions = kinematics.lie_to_positions(kinematics.unpack(kinematics.pack(G, sk), sk), sk)
-    fitted = kinematics.positions_to_lie(positions, sk, np.array([0.0, 0.0, 1.0]))
+    fitted = poses.positions_to_lie(positions, sk, np.array([0.0, 0.0, 1.0]))
     np.testing.assert_allclose(kinematics.lie_to_positions(fitted, sk), positions, atol=1e-6)
     steps = _rotation_steps(lie.so3_exp(fitted[:, 0, :3]))
     turn = _direction_steps(positions[:, :2], S.chain("one", [1.0]))[0]
@@ -102,12 +102,10 @@ def test_a_tilted_camera_leaves_the_bones_parameters_unchanged():
     motion = datasets.get("synthetic-mouse").sequences(None, "test")[0]
     tilt = lie.so3_exp(np.array([0.35, -0.2, 0.7]))
     tilted = motion.positions @ tilt.T
-    up = kinematics.floor_normal(tilted, sk)
-    np.testing.assert_allclose(up, tilt @ kinematics.floor_normal(motion.positions, sk), atol=1e-9)
-    a = kinematics.positions_to_lie(
-        motion.positions, sk, kinematics.floor_normal(motion.positions, sk)
-    )
-    b = kinematics.positions_to_lie(tilted, sk, up)
+    up = poses.floor_normal(tilted, sk)
+    np.testing.assert_allclose(up, tilt @ poses.floor_normal(motion.positions, sk), atol=1e-9)
+    a = poses.positions_to_lie(motion.positions, sk, poses.floor_normal(motion.positions, sk))
+    b = poses.positions_to_lie(tilted, sk, up)
     np.testing.assert_allclose(b[:, 1:, :3], a[:, 1:, :3], atol=1e-6)
 
 

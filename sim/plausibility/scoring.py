@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from forecast import kinematics
+from forecast import kinematics, poses
 from forecast import metrics as fmetrics
 from forecast.errors import UserError
 from forecast.rollout import Rollout
@@ -190,7 +190,7 @@ def versus_ground_truth(rollout: Rollout) -> dict | None:
     def rotations(frames: np.ndarray) -> np.ndarray:
         if rollout.space == "positions":
             points = frames.reshape(len(frames), -1, 3)
-            frames = kinematics.pack(kinematics.positions_to_lie(points, rollout.skeleton),
+            frames = kinematics.pack(poses.positions_to_lie(points, rollout.skeleton),
                                      rollout.skeleton)  # fmt: skip
         return frames[:, kinematics.rotation_channels(rollout.skeleton)]
 

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from forecast import poses
 from sim import drive, mjcf
 from sim.plausibility.context import Context, context
 from sim.plausibility.definitions import FREEZE_SMOOTH_S
@@ -70,19 +71,6 @@ class Series:
         )  # fmt: skip
 
 
-def _quat_log_diff(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
-    """Rotation vector of ``q1^-1 q2`` (local frame), as ``mju_subQuat``; ``(..., 3)``."""
-    w1, v1 = q1[..., :1], q1[..., 1:]
-    w2, v2 = q2[..., :1], q2[..., 1:]
-    w = w1 * w2 + np.sum(v1 * v2, axis=-1, keepdims=True)
-    v = w1 * v2 - w2 * v1 - np.cross(v1, v2)
-    sign = np.where(w < 0, -1.0, 1.0)  # the shorter way round
-    w, v = w * sign, v * sign
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
-    angle = 2 * np.arctan2(n, w)
-    return v * np.where(n > 1e-12, angle / np.where(n > 1e-12, n, 1.0), 2.0 / np.maximum(w, 1e-12))
-
-
 def _velocities(model: mujoco.MjModel, qpos: np.ndarray, fps: float, lay: drive.Layout):
     """``qvel`` (centred) and ``qacc`` (second differences) of a qpos trajectory: what
     ``mj_differentiatePos`` gives for consecutive frames, vectorised over time."""
@@ -92,13 +80,13 @@ def _velocities(model: mujoco.MjModel, qpos: np.ndarray, fps: float, lay: drive.
     dr = int(model.jnt_dofadr[0])
     back[1:, dr : dr + 3] = np.diff(qpos[:, r : r + 3], axis=0) * fps
     back[1:, dr + 3 : dr + 6] = (
-        _quat_log_diff(qpos[:-1, r + 3 : r + 7], qpos[1:, r + 3 : r + 7]) * fps
+        poses.quat_difference(qpos[:-1, r + 3 : r + 7], qpos[1:, r + 3 : r + 7]) * fps
     )
     if len(lay.joints):
         cols = lay.addresses[:, None] + np.arange(4)
         q = qpos[:, cols]
         dofs = lay.dof_addresses[:, None] + np.arange(3)
-        back[1:, dofs.reshape(-1)] = (_quat_log_diff(q[:-1], q[1:]) * fps).reshape(T - 1, -1)
+        back[1:, dofs.reshape(-1)] = (poses.quat_difference(q[:-1], q[1:]) * fps).reshape(T - 1, -1)
     back[0] = back[1] if T > 1 else 0.0
     qvel = back.copy()
     qvel[:-1] = 0.5 * (back[:-1] + back[1:])
