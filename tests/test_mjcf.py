@@ -56,10 +56,10 @@ def test_build_models_is_the_same_with_other_blas_kernels(data_dir: Path, tmp_pa
 @pytest.mark.parametrize("scale", [1.0, 1068.5, 0.05])
 def test_model_numbers_are_fixed_steps_of_their_scale(scale: float) -> None:
     x = np.random.default_rng(0).normal(size=2000) * scale
-    text = [mjcf._num(v, scale) for v in x]
+    text = [mjcf.writer._num(v, scale) for v in x]
     np.testing.assert_allclose([float(t) for t in text], x, rtol=0, atol=0.5e-8 * scale)
-    assert text == [mjcf._num(v * (1 + 4e-16), scale) for v in x]  # last bits do not show
-    assert mjcf._num(-1e-17) == "0" and mjcf._num(1.0) == "1" and mjcf._num(-2.5, 100) == "-2.5"
+    assert text == [mjcf.writer._num(v * (1 + 4e-16), scale) for v in x]  # last bits do not show
+    assert mjcf.writer._num(-1e-17) == "0" and mjcf.writer._num(1.0) == "1" and mjcf.writer._num(-2.5, 100) == "-2.5"
 
 
 def test_load_model_reads_the_installed_package_file() -> None:
