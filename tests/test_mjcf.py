@@ -56,10 +56,11 @@ def test_build_models_is_the_same_with_other_blas_kernels(data_dir: Path, tmp_pa
 @pytest.mark.parametrize("scale", [1.0, 1068.5, 0.05])
 def test_model_numbers_are_fixed_steps_of_their_scale(scale: float) -> None:
     x = np.random.default_rng(0).normal(size=2000) * scale
-    text = [mjcf.writer._num(v, scale) for v in x]
+    text = [mjcf.printer._num(v, scale) for v in x]
     np.testing.assert_allclose([float(t) for t in text], x, rtol=0, atol=0.5e-8 * scale)
-    assert text == [mjcf.writer._num(v * (1 + 4e-16), scale) for v in x]  # last bits do not show
-    assert mjcf.writer._num(-1e-17) == "0" and mjcf.writer._num(1.0) == "1" and mjcf.writer._num(-2.5, 100) == "-2.5"
+    assert text == [mjcf.printer._num(v * (1 + 4e-16), scale) for v in x]  # last bits do not show
+    num = mjcf.printer._num
+    assert num(-1e-17) == "0" and num(1.0) == "1" and num(-2.5, 100) == "-2.5"
 
 
 def test_load_model_reads_the_installed_package_file() -> None:
@@ -85,6 +86,27 @@ def test_models_compile_and_step_without_warnings(name: str, capfd) -> None:
     assert messages == []
     assert all(w.number == 0 for w in data.warning)
     assert capfd.readouterr().err == ""
+
+
+@pytest.mark.parametrize("name", [*skeletons.BUILTINS, "chain"])
+def test_the_file_compiles_to_the_spec_model(name: str) -> None:
+    """The file is the spec printed: every number went into the spec as the file prints it."""
+    ranges = None
+    if name == "chain":
+        sk = skeletons.chain("chain", np.array([3.0, 2.0, 1.5]), fps=30.0)
+    else:  # a variant: no data needed, the built-in's ranges and floor
+        base = skeletons.get(name)
+        offsets = (np.asarray(base.offsets) * 1.1).tolist()
+        sk = skeletons.from_dict({**base.to_dict(), "name": f"{name}_variant", "offsets": offsets})
+        ranges = mjcf.joint_ranges(base)
+    spec, plan = mjcf.model_spec(sk, ranges=ranges)
+    ours, theirs = spec.compile(), mjcf.compile_xml(mjcf.printer.mjcf_text(spec, plan))
+    fields = ("body_pos", "body_quat", "body_mass", "body_inertia", "geom_size", "geom_pos",
+              "geom_quat", "geom_type", "jnt_type", "key_qpos", "numeric_data",
+              "exclude_signature")  # fmt: skip
+    for field in fields:
+        np.testing.assert_array_equal(getattr(ours, field), getattr(theirs, field), err_msg=field)
+    np.testing.assert_array_equal(ours.opt.gravity, theirs.opt.gravity)
 
 
 @pytest.mark.parametrize("name", skeletons.BUILTINS)

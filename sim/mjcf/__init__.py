@@ -2,8 +2,9 @@
 parameters exactly, capsules sized to the species, per-DoF ranges with their sources.
 
 Rooms: :mod:`.ranges` (joint ranges: rules, sources, the check), :mod:`.species` (capsules,
-vertical axis, floor, neutral pose), :mod:`.writer` (the MJCF text), :mod:`.loader` (files,
-caches, a model's custom data) and :mod:`.builtins` (the committed files of the built-ins).
+vertical axis, floor, neutral pose), :mod:`.writer` (the model as a MuJoCo ``MjSpec``),
+:mod:`.printer` (the spec as the fixed-precision MJCF file), :mod:`.loader` (files, caches, a
+model's custom data) and :mod:`.builtins` (the committed files of the built-ins).
 """
 
 from sim.mjcf.builtins import build_builtin, build_models, reference_label
@@ -16,6 +17,7 @@ from sim.mjcf.loader import (
     model_xml,
     ranges_from_model,
 )
+from sim.mjcf.printer import MODEL_VERSION, NUM_DIGITS
 from sim.mjcf.ranges import (
     ASF_LIMITS,
     DIGIT_FRACTION,
@@ -38,7 +40,7 @@ from sim.mjcf.species import (
     lowest_points,
     species_for,
 )
-from sim.mjcf.writer import MODEL_VERSION, NUM_DIGITS, build, compile_xml
+from sim.mjcf.writer import build, compile_xml, model_spec
 
 __all__ = [
     "ANSUR_STATURE_MM", "ASF_LIMITS", "DIGIT_FRACTION", "HUMAN_FEET", "HUMAN_RADII_MM",
@@ -46,5 +48,6 @@ __all__ = [
     "RANGE_PERCENTILES", "Capsule", "JointRange", "RangeSet", "Species", "build", "build_builtin",
     "build_models", "builtin_xml_path", "capsule_ends", "compile_xml", "compute_ranges",
     "custom_numeric", "custom_text", "joint_ranges", "load_model", "lowest_points",
-    "marginal_ranges", "model_xml", "ranges_from_model", "reference_label", "species_for",
+    "marginal_ranges", "model_spec", "model_xml", "ranges_from_model", "reference_label",
+    "species_for",
 ]  # fmt: skip

@@ -1,4 +1,4 @@
-"""The MJCF text of a skeleton's model.
+"""A skeleton's model, built as a MuJoCo ``MjSpec`` (:func:`build` returns its file text).
 
 Kinematic structure (docs/design.md sections 3 and 6). Body ``j`` is joint ``j``'s bone frame: its
 ``pos`` is the constant ``skeleton.bone_t[j]`` in the parent body, so its origin (``xpos``) is the
@@ -18,14 +18,14 @@ one; the keyframe ``neutral`` holds the anatomical neutral pose (T-pose for huma
 body for animals). The per-DoF ranges (:mod:`sim.mjcf.ranges`) go into ``<custom>`` and into
 comments naming each one's source. Contact exclusions: exactly the body pairs whose capsules
 overlap in the neutral pose (found by MuJoCo's collision detection on a draft of the model);
-parent-child pairs are already filtered by MuJoCo.
+parent-child pairs are already filtered by MuJoCo. The file is the spec printed by
+:mod:`sim.mjcf.printer`, at a fixed precision that MjSpec's ``to_xml`` cannot give.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-from xml.sax.saxutils import escape as xml_escape
 
 import mujoco
 import numpy as np
@@ -36,54 +36,20 @@ from forecast.errors import UserError
 from forecast.motion import Motion
 from forecast.skeleton import Skeleton
 from sim import reference as references
+from sim.mjcf.printer import (
+    MODEL_VERSION,
+    Plan,
+    _num,
+    _short,
+    make_plan,
+    mjcf_text,
+)
 from sim.mjcf.ranges import (
     _DEG,
-    RANGE_MARGIN_DEG,
-    RANGE_MARGIN_FRACTION,
-    RANGE_PERCENTILES,
     JointRange,
     compute_ranges,
 )
 from sim.mjcf.species import Capsule, Species, lowest_points, species_for
-
-MODEL_VERSION = 1
-
-
-NUM_DIGITS = 9
-"""Precision of every position, rotation and size in a model file: each number is rounded to a
-fixed step, ``10**-(NUM_DIGITS - 1)`` of its scale (1 for quaternions, directions and rotation
-matrices; the skeleton's size for lengths). That keeps MuJoCo's joint positions within about 1e-8
-of the skeleton's size of the exact kinematics, and it makes the files byte-for-byte the same on
-any machine: the last bits of the computed numbers (BLAS kernels, thread counts, LAPACK's 3x3
-solvers) differ between machines, a step of 1e-8 of the scale does not (a step relative to each
-number would not do: a rotation entry of 1e-7 that is 0 up to rounding would print its noise)."""
-
-
-def _num(x: float, scale: float = 1.0) -> str:
-    """``x`` rounded to the step of :data:`NUM_DIGITS` digits of ``scale``, shortest text."""
-    decimals = max(NUM_DIGITS - 1 - math.floor(math.log10(scale)), 0)
-    text = f"{float(x):.{decimals}f}"
-    if "." in text:
-        text = text.rstrip("0").rstrip(".")
-    return "0" if text == "-0" else text
-
-
-def _vec(v, scale: float = 1.0) -> str:
-    return " ".join(_num(x, scale) for x in v)
-
-
-def _short(x: float, digits: int = 4) -> str:
-    """A readable number for sizes and ranges (not used where exactness matters)."""
-    return f"{float(x):.{digits}g}"
-
-
-def _comment(text: str) -> str:
-    return text.replace("--", "- -")
-
-
-def _name(text: str) -> str:
-    """A name as an XML attribute value (skeletons from files may name joints anything)."""
-    return xml_escape(text, {'"': "&quot;"})
 
 
 def _neutral_qpos(skeleton: Skeleton, species: Species, ball_joints: list[int]) -> np.ndarray:
@@ -122,7 +88,20 @@ def build(
     ranges: dict[str, JointRange] | None = None,
     ground: tuple[np.ndarray, float] | None = None,
 ) -> str:
-    """The MJCF text of ``skeleton``'s model.
+    """The MJCF text of ``skeleton``'s model (:func:`model_spec`'s arguments)."""
+    return mjcf_text(*model_spec(skeleton, reference, reference_label=reference_label,
+                                 ranges=ranges, ground=ground))  # fmt: skip
+
+
+def model_spec(
+    skeleton: Skeleton,
+    reference: Motion | list[Motion] | tuple[Motion, ...] | None = None,
+    *,
+    reference_label: str = "",
+    ranges: dict[str, JointRange] | None = None,
+    ground: tuple[np.ndarray, float] | None = None,
+) -> tuple[mujoco.MjSpec, Plan]:
+    """``skeleton``'s model as a spec, and what its file prints besides (:mod:`.printer`).
 
     ``reference``: real motion of the skeleton (its ranges come from it, see the module
     docstring, and animals' floor and vertical axis); ``reference_label`` names it in the
@@ -140,208 +119,180 @@ def build(
         species = dataclasses.replace(species, up=np.asarray(ground[0], float), floor=ground[1])
     if ranges is None:
         ranges = compute_ranges(skeleton, ref_rot, all(m.expmap is not None for m in motions))
-    draft = _write(skeleton, species, ranges, exclusions=(), reference_label=reference_label)
-    exclusions = _overlapping_pairs(draft, skeleton, species)
-    return _write(skeleton, species, ranges, exclusions, reference_label=reference_label)
+    plan = make_plan(skeleton, species, ranges, reference_label)
+    try:  # MjSpec refuses some models (repeated names) as they are built
+        draft = _compile(_model_spec(plan, exclusions=()), skeleton.name)
+        return _model_spec(plan, _overlapping_pairs(draft, skeleton)), plan
+    except ValueError as exc:
+        raise _failed(exc, skeleton.name) from None
 
 
-def _write(
-    skeleton: Skeleton,
-    species: Species,
-    ranges: dict[str, JointRange],
-    exclusions: tuple[tuple[str, str], ...],
-    reference_label: str,
-) -> str:
-    sk = skeleton
-    S = sk.size
-    up = species.up
+def _at(x: float, scale: float = 1.0) -> float:
+    """``x`` as the file holds it: the spec gets the printed numbers, so that the model compiled
+    from the spec is the model compiled from the file."""
+    return float(_num(x, scale))
+
+
+def _at_vec(v, scale: float = 1.0) -> list[float]:
+    return [_at(x, scale) for x in v]
+
+
+def _at_short(x: float, digits: int = 4) -> float:
+    return float(_short(x, digits))
+
+
+def _model_spec(plan: Plan, exclusions: tuple[tuple[str, str], ...]) -> mujoco.MjSpec:
+    """The model as an MjSpec, every number rounded as the file prints it."""
+    sk, species = plan.skeleton, plan.species
+    S, up = sk.size, species.up
+    spec = mujoco.MjSpec()
+    spec.modelname = sk.name
+    spec.compiler.degree = False
+    spec.compiler.autolimits = True
+    spec.option.gravity = _at_vec(-plan.gravity * up, max(plan.gravity, 1.0))
+    spec.visual.global_.offwidth, spec.visual.global_.offheight = 1280, 720
+    spec.visual.quality.shadowsize = 4096
+    tex = mujoco.mjtTexture
+    spec.add_texture(
+        name="skybox",
+        type=tex.mjTEXTURE_SKYBOX,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
+        rgb1=[0.4, 0.6, 0.8],
+        rgb2=[0, 0, 0],
+        width=512,
+        height=512,
+    )
+    spec.add_texture(
+        name="grid",
+        type=tex.mjTEXTURE_2D,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
+        rgb1=[0.1, 0.2, 0.3],
+        rgb2=[0.2, 0.3, 0.4],
+        width=512,
+        height=512,
+        mark=mujoco.mjtMark.mjMARK_EDGE,
+        markrgb=[0.2, 0.3, 0.4],
+    )
+    grid = spec.add_material(name="grid", texrepeat=[1, 1], texuniform=True, reflectance=0.2)
+    grid.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "grid"
+    spec.add_material(name="self", rgba=[0.7, 0.5, 0.3, 1])
+    body = spec.add_default("body", spec.default)
+    body.geom.type = mujoco.mjtGeom.mjGEOM_CAPSULE
+    body.geom.material = "self"
+    body.geom.density = _at_short(plan.density, 6)
+    body.geom.condim = 3
+    body.geom.friction[0] = 0.7
+    body.joint.type = mujoco.mjtJoint.mjJNT_BALL
+    for seg in sorted(set(species.segment.values())):
+        d = spec.add_default(seg, body)
+        if species.kind == "human":
+            r = next(c.radius for c in species.capsules if species.segment[c.body] == seg)
+            d.geom.size[0] = _at_short(r)
+    e1, e2 = _frame_for(up)
+    fill = (up - 0.5 * e1) / np.linalg.norm(up - 0.5 * e1)
+    directional = mujoco.mjtLightType.mjLIGHT_DIRECTIONAL
+    for name, diffuse, d, shadow in (("top", 0.6, up, True), ("fill", 0.3, fill, False)):
+        spec.worldbody.add_light(
+            name=name,
+            type=directional,
+            diffuse=[diffuse] * 3,
+            pos=_at_vec(d * 4 * S, S),
+            dir=_at_vec(-d),
+            castshadow=shadow,
+        )
+    floor = spec.worldbody.add_geom(
+        name="floor",
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        size=[_at_short(10 * S), _at_short(10 * S), _at_short(S / 10)],
+        pos=_at_vec(up * species.floor, S),
+        material="grid",
+    )
+    floor.alt.type = mujoco.mjtOrientation.mjORIENTATION_ZAXIS
+    floor.alt.zaxis = _at_vec(up)
     by_body: dict[int, list[Capsule]] = {}
     for c in species.capsules:
         by_body.setdefault(c.body, []).append(c)
-    mpu = species.meters_per_unit
-    g = 9.81 / mpu if (mpu and species.kind != "fish") else 0.0
-    density = 1000.0 * mpu**3 if mpu else 1000.0 * (1.0 / S) ** 3
+    _add_body(spec, spec.worldbody, plan, by_body, 0, (e1, e2))
+    for a, b in exclusions:
+        spec.add_exclude(bodyname1=a, bodyname2=b)
     ball = [j for j in range(1, sk.num_joints) if sk.dof[j] > 0]
-    pct = f"p{RANGE_PERCENTILES[0]:g} - m .. p{RANGE_PERCENTILES[1]:g} + m"
-    margin = f"m = max({RANGE_MARGIN_DEG:g} deg, {RANGE_MARGIN_FRACTION:.0%} of the span)"
-    lines = [
-        f'<mujoco model="{_name(sk.name)}">',
-        f"  <!-- Generated by sim.mjcf (model format {MODEL_VERSION}) from skeleton "
-        f"{_comment(sk.name)!r} ({sk.num_joints} joints, size {_short(S, 6)} "
-        f"{sk.units or 'units'}). Written by `hmrsim sim build-models`: do not edit. -->",
-        "  <!-- Body j is joint j's bone frame (pos = bone_t[j]). qpos: free root = (t_0, quat "
-        "exp omega_0), ball joint j = quat exp(omega_j); 0-DoF joints welded at their rest "
-        "rotation. -->",
-        "  <!-- Per-DoF ranges (degrees; kept in <custom>, checked by sim.plausibility, since a "
-        "MuJoCo ball joint's range is one cone) are commented at each joint. 'the data' = "
-        f"{pct} of the reference motion, {margin}. -->",
-    ]
-    if reference_label:
-        lines.append(f"  <!-- Reference motion: {_comment(reference_label)}. -->")
-    add = lines.append
-    add('  <compiler angle="radian" autolimits="true"/>')
-    note = ("fish: neutrally buoyant, none" if species.kind == "fish"
-            else f"1 unit = {_short(mpu or 0.0, 6)} m")  # fmt: skip
-    add(f"  <!-- Gravity along -up, in skeleton units per s^2 ({note}). -->")
-    add(f'  <option gravity="{_vec(-g * up, max(g, 1.0))}"/>')
-    add("  <visual>")
-    add('    <global offwidth="1280" offheight="720"/>')
-    add('    <quality shadowsize="4096"/>')
-    add("  </visual>")
-    add("  <asset>")
-    add(
-        '    <texture name="skybox" type="skybox" builtin="gradient" rgb1=".4 .6 .8" '
-        'rgb2="0 0 0" width="512" height="512"/>'
-    )
-    add(
-        '    <texture name="grid" type="2d" builtin="checker" rgb1=".1 .2 .3" rgb2=".2 .3 .4" '
-        'width="512" height="512" mark="edge" markrgb=".2 .3 .4"/>'
-    )
-    add(
-        '    <material name="grid" texture="grid" texrepeat="1 1" texuniform="true" '
-        'reflectance=".2"/>'
-    )
-    add('    <material name="self" rgba=".7 .5 .3 1"/>')
-    add("  </asset>")
-    add("  <default>")
-    add('    <default class="body">')
-    add(
-        f'      <geom type="capsule" material="self" density="{_short(density, 6)}" '
-        'condim="3" friction=".7"/>'
-    )
-    add('      <joint type="ball"/>')
-    for seg in sorted(set(species.segment.values())):
-        if species.kind == "human":
-            r = next(c.radius for c in species.capsules if species.segment[c.body] == seg)
-            add(f'      <default class="{seg}"><geom size="{_short(r)}"/></default>')
-        else:
-            add(f'      <default class="{seg}"/>')
-    add("    </default>")
-    add("  </default>")
-    add("  <worldbody>")
-    e1, e2 = _frame_for(up)
-    add(
-        f'    <light name="top" directional="true" diffuse=".6 .6 .6" '
-        f'pos="{_vec(up * 4 * S, S)}" dir="{_vec(-up)}"/>'
-    )
-    fill = (up - 0.5 * e1) / np.linalg.norm(up - 0.5 * e1)
-    add(
-        f'    <light name="fill" directional="true" diffuse=".3 .3 .3" '
-        f'pos="{_vec(fill * 4 * S, S)}" dir="{_vec(-fill)}" '
-        'castshadow="false"/>'
-    )
-    where = ("where the neutral pose stands" if species.kind == "human" and not reference_label
-             else "under the reference motion's lowest body points (5th percentile)")  # fmt: skip
-    add(f"    <!-- Floor: {where}. -->")
-    add(
-        f'    <geom name="floor" type="plane" size="{_short(10 * S)} {_short(10 * S)} '
-        f'{_short(S / 10)}" pos="{_vec(up * species.floor, S)}" '
-        f'zaxis="{_vec(up)}" material="grid"/>'
-    )
-    lines.extend(_body_xml(sk, species, ranges, by_body, 0, "    ", e1, e2))
-    add("  </worldbody>")
-    if exclusions:
-        add("  <contact>")
-        add("    <!-- Exactly the body pairs whose geoms overlap in the neutral pose. -->")
-        for a, b in exclusions:
-            add(f'    <exclude body1="{_name(a)}" body2="{_name(b)}"/>')
-        add("  </contact>")
     qpos = _neutral_qpos(sk, species, ball)
-    add("  <keyframe>")
-    add(f'    <key name="neutral" qpos="{_vec(qpos[:3], S)} {_vec(qpos[3:])}"/>')
-    add("  </keyframe>")
-    add("  <custom>")
-    add(f'    <numeric name="hmrsim_model_version" data="{MODEL_VERSION}"/>')
-    add(f'    <numeric name="up" data="{_vec(up)}"/>')
-    add(f'    <numeric name="floor" data="{_num(species.floor, S)}"/>')
-    add(f'    <numeric name="size" data="{_num(S, S)}"/>')
-    add(f'    <numeric name="meters_per_unit" data="{_num(mpu or 0.0, mpu or 1.0)}"/>')
-    add(f'    <text name="species" data="{species.kind}"/>')
+    spec.add_key(name="neutral", qpos=_at_vec(qpos[:3], S) + _at_vec(qpos[3:]))
+    mpu = species.meters_per_unit
+    spec.add_numeric(name="hmrsim_model_version", data=[MODEL_VERSION])
+    spec.add_numeric(name="up", data=_at_vec(up))
+    spec.add_numeric(name="floor", data=[_at(species.floor, S)])
+    spec.add_numeric(name="size", data=[_at(S, S)])
+    spec.add_numeric(name="meters_per_unit", data=[_at(mpu or 0.0, mpu or 1.0)])
+    spec.add_text(name="species", data=species.kind)
     if species.feet:
-        add(f'    <text name="feet" data="{_name(" ".join(species.feet))}"/>')
-    for r in ranges.values():
-        data = " ".join(f"{_short(lo / _DEG, 6)} {_short(hi / _DEG, 6)}"
-                        for lo, hi in zip(r.lower, r.upper, strict=True))  # fmt: skip
+        spec.add_text(name="feet", data=" ".join(species.feet))
+    for r in plan.ranges.values():
         checked = "".join("xyz"[k] for k in range(3) if r.checked[k])
+        spec.add_text(name=f"rangekind_{r.joint}", data=f"{r.kind} {checked}")
+        box = np.stack([r.lower, r.upper], axis=1).reshape(-1) / _DEG
+        spec.add_numeric(name=f"range_{r.joint}", data=[_at_short(x, 6) for x in box])
         frame = np.concatenate([r.P.reshape(-1), r.Q.reshape(-1)])
-        joint = _name(r.joint)
-        add(f'    <text name="rangekind_{joint}" data="{r.kind} {checked}"/>')
-        add(f'    <numeric name="range_{joint}" data="{data}"/>')
-        add(f'    <numeric name="rangeframe_{joint}" data="{_vec(frame)}"/>')
-    add("  </custom>")
-    add("</mujoco>")
-    return "\n".join(lines) + "\n"
+        spec.add_numeric(name=f"rangeframe_{r.joint}", data=_at_vec(frame))
+    return spec
 
 
-def _body_xml(
-    sk: Skeleton,
-    species: Species,
-    ranges: dict[str, JointRange],
+def _add_body(
+    spec: mujoco.MjSpec,
+    parent,
+    plan: Plan,
     by_body: dict[int, list[Capsule]],
     j: int,
-    indent: str,
-    e1: np.ndarray,
-    e2: np.ndarray,
-) -> list[str]:
-    name = _name(sk.joint_names[j])
-    attrs = f'name="{name}"'
+    horizontal: tuple[np.ndarray, np.ndarray],
+) -> None:
+    sk, species = plan.skeleton, plan.species
+    S = sk.size
+    name = sk.joint_names[j]
     if j == 0:
-        attrs += ' childclass="body"'
-    else:
-        attrs += f' pos="{_vec(sk.bone_t[j], sk.size)}"'
-        if sk.dof[j] == 0:
-            q = poses.rotmat_to_quat(sk.rest_rotation[j])
-            if not np.allclose(q, [1, 0, 0, 0], rtol=0, atol=1e-15):
-                attrs += f' quat="{_vec(q)}"'
-    out = [f"{indent}<body {attrs}>"]
-    inner = indent + "  "
-    if j == 0:
-        out.append(f'{inner}<freejoint name="{name}"/>')
-        S = sk.size
+        body = parent.add_body(name=name, childclass="body")
+        body.add_freejoint(name=name)
         if species.kind == "human":
             a = 10 * _DEG  # look slightly down at the figure from its front (+z)
             cam = species.up * 0.25 * S + np.array([0.0, 0.0, 2.5 * S])
             xy = np.array([1.0, 0.0, 0.0, 0.0, math.cos(a), -math.sin(a)])
         else:
-            cam, xy = species.up * 2.0 * S, np.concatenate([e1, e2])  # from above
-        out.append(f'{inner}<camera name="track" mode="trackcom" pos="{_vec(cam, S)}" '
-                   f'xyaxes="{_vec(xy)}"/>')  # fmt: skip
-    elif sk.dof[j] > 0:
-        r = ranges.get(name)
-        if r is None:
-            out.append(f"{inner}<!-- no range: no reference motion for this skeleton -->")
+            cam, xy = species.up * 2.0 * S, np.concatenate(horizontal)  # from above
+        camera = body.add_camera(
+            name="track", mode=mujoco.mjtCamLight.mjCAMLIGHT_TRACKCOM, pos=_at_vec(cam, S)
+        )
+        camera.alt.type = mujoco.mjtOrientation.mjORIENTATION_XYAXES
+        camera.alt.xyaxes = _at_vec(xy)
+    else:
+        body = parent.add_body(name=name, pos=_at_vec(sk.bone_t[j], S))
+        if sk.dof[j] == 0:
+            q = poses.rotmat_to_quat(sk.rest_rotation[j])
+            if not np.allclose(q, [1, 0, 0, 0], rtol=0, atol=1e-15):
+                body.quat = _at_vec(q)
         else:
-            for k in range(3):
-                if r.checked[k]:
-                    out.append(
-                        f"{inner}<!-- {'xyz'[k]} {_short(r.lower[k] / _DEG)} .. "
-                        f"{_short(r.upper[k] / _DEG)} ({r.kind}): {_comment(r.sources[k])} -->"
-                    )
-        out.append(f'{inner}<joint name="{name}"/>')
+            body.add_joint(default=spec.find_default("body"), name=name)
     if j not in by_body and (j == 0 or sk.dof[j] > 0):
         # A moving body without a geom (zero-length bone): MuJoCo needs mass on every body with
         # a joint; a point-like gram (in kg) changes no dynamics measurably.
-        i = _short(0.4 * 1e-3 * (0.01 * sk.size) ** 2)
-        out.append(f'{inner}<inertial pos="0 0 0" mass="0.001" diaginertia="{i} {i} {i}"/>')
-    seg = species.segment.get(j)
+        body.explicitinertial = True
+        body.mass = 0.001
+        body.inertia = [_at_short(0.4 * 1e-3 * (0.01 * S) ** 2)] * 3
+    seg = spec.find_default(species.segment.get(j, "body"))
     for c in by_body.get(j, []):
-        size = "" if species.kind == "human" else f' size="{_short(c.radius)}"'
-        gname = f"{name}__{_name(sk.joint_names[c.child])}"
         t = np.asarray(sk.bone_t[c.child])
+        geom = body.add_geom(default=seg, name=f"{name}__{sk.joint_names[c.child]}")
         if c.s0 < c.s1:
-            shape = f'fromto="{_vec(c.s0 * t, sk.size)} {_vec(c.s1 * t, sk.size)}"'
+            geom.fromto = _at_vec(c.s0 * t, S) + _at_vec(c.s1 * t, S)
         else:
-            shape = f'type="sphere" pos="{_vec(c.s0 * t, sk.size)}"'
-        out.append(f'{inner}<geom name="{gname}" class="{seg}" {shape}{size}/>')
+            geom.type = mujoco.mjtGeom.mjGEOM_SPHERE
+            geom.pos = _at_vec(c.s0 * t, S)
+        if species.kind != "human":
+            geom.size[0] = _at_short(c.radius)
     for child in sk.children[j]:
-        out.extend(_body_xml(sk, species, ranges, by_body, child, inner, e1, e2))
-    out.append(f"{indent}</body>")
-    return out
+        _add_body(spec, body, plan, by_body, child, horizontal)
 
 
-def _overlapping_pairs(xml: str, skeleton: Skeleton, species: Species) -> tuple:
+def _overlapping_pairs(model: mujoco.MjModel, skeleton: Skeleton) -> tuple:
     """Body pairs whose geoms touch in the neutral pose (MuJoCo collision on the draft)."""
-    model = compile_xml(xml, skeleton.name)
     data = mujoco.MjData(model)
     data.qpos[:] = model.key_qpos[0]
     mujoco.mj_kinematics(model, data)
@@ -353,14 +304,29 @@ def _overlapping_pairs(xml: str, skeleton: Skeleton, species: Species) -> tuple:
             continue
         n1, n2 = model.body(b1).name, model.body(b2).name
         pairs.add(tuple(sorted((n1, n2), key=skeleton.joint_names.index)))
-    return tuple(sorted(pairs, key=lambda p: (skeleton.joint_names.index(p[0]),
-                                              skeleton.joint_names.index(p[1]))))  # fmt: skip
+    return tuple(
+        sorted(
+            pairs,
+            key=lambda p: (skeleton.joint_names.index(p[0]), skeleton.joint_names.index(p[1])),
+        )
+    )
 
 
 def compile_xml(xml: str, what: str = "model") -> mujoco.MjModel:
     """Compile MJCF text; a failure is one :class:`UserError` line."""
+    return _compile(xml, what)
+
+
+def _compile(model: str | mujoco.MjSpec, what: str) -> mujoco.MjModel:
     try:
-        return mujoco.MjModel.from_xml_string(xml)
+        if isinstance(model, mujoco.MjSpec):
+            return model.compile()
+        return mujoco.MjModel.from_xml_string(model)
     except ValueError as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else "unknown error"
-        raise UserError(f"MJCF of {what!r} failed to compile: {first}") from None
+        raise _failed(exc, what) from None
+
+
+def _failed(exc: ValueError, what: str) -> UserError:
+    """A compile failure as one line."""
+    first = str(exc).strip().splitlines()[0] if str(exc).strip() else "unknown error"
+    return UserError(f"MJCF of {what!r} failed to compile: {first}")
