@@ -253,3 +253,17 @@ def test_skeleton_identity() -> None:
     assert faster.is_builtin() and faster.fingerprint() == cmu.fingerprint()
     renamed = skeletons.from_dict({**cmu.to_dict(), "name": "subject_11"})
     assert renamed.variant_of() is None and renamed.same_bones(cmu)
+
+
+@pytest.mark.parametrize("name", S.BUILTINS)
+def test_torch_maps_stay_on_the_input_device(name: str) -> None:
+    """On the meta device (shapes, no data) any constant made on the CPU would fail to mix in,
+    as it would on a GPU."""
+    sk = S.get(name)
+    free = torch.zeros(2, sk.num_free, dtype=torch.float64, device="meta")
+    full = K.unpack(free, sk)
+    expmap = torch.zeros(2, 3 + 3 * sk.num_joints, dtype=torch.float64, device="meta")
+    outputs = [full, K.free_to_positions(free, sk), K.lie_to_expmap(full, sk), K.pack(full, sk),
+               K.expmap_to_positions(expmap, sk)]  # fmt: skip
+    assert all(x.device.type == "meta" for x in outputs)
+    assert K.free_to_positions(free, sk).shape == (2, sk.num_joints, 3)
