@@ -72,9 +72,10 @@ def _lit(v) -> str:
     return " ".join(t[1:] if t.startswith("0.") else t for t in texts)
 
 
-@dataclass
+@dataclass(frozen=True)
 class Plan:
-    """What the model holds besides the spec: the numbers' scales and the comments."""
+    """What a model is made from: the writer builds its spec from it, and the printer takes the
+    numbers' scales and the comments (which a spec cannot hold) from it."""
 
     skeleton: Skeleton
     species: Species
@@ -85,6 +86,8 @@ class Plan:
 
 
 def make_plan(sk: Skeleton, species: Species, ranges: dict[str, JointRange], label: str) -> Plan:
+    """Gravity (none for fish, which float, nor without a known unit) and water's density, in
+    skeleton units (without a known unit the body is taken to be a metre long)."""
     mpu = species.meters_per_unit
     g = 9.81 / mpu if (mpu and species.kind != "fish") else 0.0
     density = 1000.0 * mpu**3 if mpu else 1000.0 * (1.0 / sk.size) ** 3
@@ -92,7 +95,7 @@ def make_plan(sk: Skeleton, species: Species, ranges: dict[str, JointRange], lab
 
 
 class _Xml:
-    """MJCF text, one element a line, every number printed at the step its scale allows."""
+    """MJCF text, one element a line, two spaces an indent, attribute values escaped."""
 
     def __init__(self) -> None:
         self.lines: list[str] = []
