@@ -4,6 +4,7 @@ compiled-model cache, and what a model's ``<custom>`` data holds (vertical axis,
 from __future__ import annotations
 
 import functools
+from collections.abc import Sequence
 from importlib import resources
 from importlib.resources.abc import Traversable
 
@@ -13,6 +14,7 @@ from scipy.spatial.transform import Rotation
 
 from forecast import skeleton as skeletons
 from forecast.errors import UserError
+from forecast.motion import Motion
 from forecast.skeleton import Skeleton
 from sim.mjcf.ranges import _DEG, JointRange
 from sim.mjcf.writer import build, compile_xml
@@ -26,7 +28,7 @@ def builtin_xml_path(name: str) -> Traversable:
 _XML_CACHE: dict[str, str] = {}
 
 
-def model_xml(skeleton: Skeleton, reference=None) -> str:
+def model_xml(skeleton: Skeleton, reference: Sequence[Motion] | None = None) -> str:
     """The MJCF text :func:`load_model` compiles: the committed file for a built-in; for a
     variant of a built-in (other bone lengths), one built on the fly with the built-in's ranges;
     for any other skeleton, one built from ``reference`` (no ranges without it)."""
@@ -67,7 +69,7 @@ def _load_cached(key: str, xml: str, what: str) -> mujoco.MjModel:
     return compile_xml(xml, what)
 
 
-def load_model(skeleton: Skeleton, reference=None) -> mujoco.MjModel:
+def load_model(skeleton: Skeleton, reference: Sequence[Motion] | None = None) -> mujoco.MjModel:
     """The compiled model of ``skeleton`` (cached; see :func:`model_xml` for which text).
 
     The returned model is shared: copy it (``copy.deepcopy``) before changing its options."""

@@ -8,6 +8,7 @@ profile of Kern & Koumoutsakos (2006); a mouse has a trunk.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -133,7 +134,9 @@ def _fish_half_width(s: float) -> float:
     return p["w_t"] * (1 - s) / (1 - p["s_t"])
 
 
-def _up_axis(kind: str, positions: np.ndarray | None, neutral_pos: np.ndarray, size: float):
+def _up_axis(
+    kind: str, positions: np.ndarray | None, neutral_pos: np.ndarray, size: float
+) -> np.ndarray:
     """Vertical axis. Humans: +y (their data are y-up). Animals: the direction in which the
     reference tracks vary least (they move on a floor or in a shallow tank), pointing toward the
     camera at the origin. Others: +y if the rest pose stands along y, else +z."""
@@ -159,7 +162,9 @@ def _covariance(points: np.ndarray) -> np.ndarray:
     return cov
 
 
-def capsule_ends(positions: np.ndarray, capsules) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def capsule_ends(
+    positions: np.ndarray, capsules: Sequence[Capsule]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``a, b (..., G, 3)`` segment ends and ``r (G,)`` radii of the capsules at ``positions``."""
     j = np.array([c.body for c in capsules], dtype=int)
     k = np.array([c.child for c in capsules], dtype=int)
@@ -173,7 +178,7 @@ def capsule_ends(positions: np.ndarray, capsules) -> tuple[np.ndarray, np.ndarra
     )
 
 
-def lowest_points(positions: np.ndarray, capsules, up: np.ndarray) -> np.ndarray:
+def lowest_points(positions: np.ndarray, capsules: Sequence[Capsule], up: np.ndarray) -> np.ndarray:
     """Per frame, the height along ``up`` of the lowest surface point of the body ``(...,)``."""
     a, b, r = capsule_ends(positions, capsules)
     return np.min(np.minimum(a @ up, b @ up) - r, axis=-1)
