@@ -5,10 +5,9 @@ each ball joint's the quaternion of ``exp(omega_j)``; after ``mj_kinematics`` th
 (``data.xpos``) are the joint positions of :func:`forecast.kinematics.lie_to_positions`.
 
 Position-space rollouts (forecasters that output joint positions, which may stretch bones) are
-fitted onto the skeleton with the fit of :func:`forecast.poses.positions_to_lie`, restricted
-to the skeleton's degrees of freedom (:func:`forecast.poses.from_positions`); what the fit cannot
-represent is reported, not hidden (:class:`PositionFit`: per-frame bone-length drift and joint
-residual).
+fitted onto the skeleton (:func:`forecast.poses.from_positions`, the fit the data get too); what
+the fit cannot represent is reported, not hidden (:class:`PositionFit`: per-frame bone-length
+drift and joint residual).
 """
 
 from __future__ import annotations
