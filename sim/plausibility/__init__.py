@@ -30,8 +30,9 @@ real motion's one-second blocks. Reference statistics are cached on disk (``$HMR
 else ``$XDG_CACHE_HOME/hmrsim``, else ``~/.cache/hmrsim``), keyed by the definitions version,
 the model and the reference files.
 
-Modules, one job each: :mod:`.definitions` (version, thresholds, terms), :mod:`.context` (the
-model), :mod:`.series` (the per-frame pass), :mod:`.terms` (the metrics), :mod:`.calibration`
+Modules, one job each: :mod:`.definitions` (version, thresholds, the :class:`Term` records),
+:mod:`.context` (the model), :mod:`.series` (the per-frame pass), :mod:`.terms` (one metric
+function per term, :data:`METRICS`), :mod:`.calibration`
 (reference statistics, allowances, caches, shipped statistics) and :mod:`.scoring` (the score,
 the timeline, the report).
 """
@@ -55,16 +56,18 @@ from sim.plausibility.definitions import (
     WINDOW_OBSERVED_S,
     WINDOW_PREDICTED_S,
     WINDOW_STRIDE_S,
+    Term,
 )  # fmt: skip
 from sim.plausibility.scoring import score, score_terms, term_factor, versus_ground_truth
 from sim.plausibility.series import Contacts, Series, _velocities, frame_series
-from sim.plausibility.terms import Evaluation, evaluate
+from sim.plausibility.terms import METRICS, Evaluation, evaluate
 from sim.report import Report
 
 __all__ = [
-    "DEFINITIONS_VERSION", "OK_PERCENTILE", "SHIPPED_REFERENCES", "TERMS", "WINDOW_OBSERVED_S",
-    "WINDOW_PREDICTED_S", "WINDOW_STRIDE_S", "Contacts", "Context", "Evaluation",
-    "ReferenceStats", "Report", "Series", "_STATS", "_velocities", "build_shipped_references",
-    "context", "evaluate", "frame_series", "reference_stats", "resolve_reference", "score",
-    "score_terms", "shipped_stats", "term_factor", "versus_ground_truth",
+    "DEFINITIONS_VERSION", "METRICS", "OK_PERCENTILE", "SHIPPED_REFERENCES", "TERMS", "Term",
+    "WINDOW_OBSERVED_S", "WINDOW_PREDICTED_S", "WINDOW_STRIDE_S", "Contacts", "Context",
+    "Evaluation", "ReferenceStats", "Report", "Series", "_STATS", "_velocities",
+    "build_shipped_references", "context", "evaluate", "frame_series", "reference_stats",
+    "resolve_reference", "score", "score_terms", "shipped_stats", "term_factor",
+    "versus_ground_truth",
 ]  # fmt: skip
