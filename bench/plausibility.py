@@ -40,13 +40,14 @@ import numpy as np
 
 from bench import sources as real_sources
 from bench.arguments import positive_int
+from forecast import poses
 from forecast import skeleton as skeletons
 from forecast.errors import UserError
 from forecast.lie import minimal_rotation
 from forecast.motion import Motion
 from forecast.rollout import Rollout, write_atomic
 from forecast.skeleton import Skeleton
-from sim import mjcf, poses
+from sim import mjcf
 from sim import plausibility as pl
 from sim import reference as references
 from sim.report import json_safe
@@ -272,7 +273,7 @@ def corruption(name: str, data_dir: Path, max_windows: int | None = 12) -> dict:
     for m in magnitudes:
         reports = [pl.score(corrupt(name, w, m, rng), stats, timeline=False) for w in wins]
         scores.append(float(np.median([r.score for r in reports])))
-        key = pl.TERMS[metric][0]
+        key = pl.TERMS[metric].key
         values.append(float(np.median([r.data["metrics"].get(metric, {}).get(key) or 0.0
                                        for r in reports])))  # fmt: skip
         pen = _penalties(reports)

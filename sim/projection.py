@@ -27,6 +27,7 @@ from forecast.errors import UserError
 from forecast.rootframe import nearest_equivalent
 from forecast.skeleton import Skeleton
 from sim import drive, mjcf
+from sim.mjcf.ranges import swing_twist
 
 Projection = Callable[[np.ndarray], np.ndarray]
 
@@ -53,7 +54,7 @@ def clamp_rotations(ranges: mjcf.RangeSet, R: np.ndarray) -> tuple[np.ndarray, n
     coords = ranges.best_coordinates(R)  # (N, K, 3)
     if np.any(ranges.cone):
         # A cone range bounds the swing's angle: scale the swing (y, z) back to it.
-        st = mjcf._swing_twist(
+        st = swing_twist(
             (np.swapaxes(ranges.P, -1, -2) @ R @ ranges.Q)[:, ranges.cone].reshape(-1, 3, 3)
         ).reshape(len(R), -1, 3)
         coords[:, ranges.cone] = st
