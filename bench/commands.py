@@ -12,6 +12,7 @@ BENCHMARKS = {
     "api": ("bench.api", "latency of one 400 ms forecast through the Python API"),
     "threads": ("bench.threads", "each workload's default thread count against the best"),
     "scale": ("bench.scale", "scoring on 1, 2 workers and Ray; training on 1 and 2 processes"),
+    "trajectory": ("bench.trajectory", "root trajectory forecasts against the recordings"),
 }
 
 

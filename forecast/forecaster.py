@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from forecast import models
+from forecast import models, trajectory
 from forecast import skeleton as skeletons
 from forecast import threads as torch_threads
 from forecast.checkpoint import CheckpointError, load_weights, read_json
@@ -162,16 +162,60 @@ class Forecaster:
         ground_truth: np.ndarray | None = None,
         *,
         threads: int | None = None,
+        root: str | None = trajectory.DEFAULT,
+        meta: dict | None = None,
     ) -> Rollout:
         """A :class:`Rollout` of ``seconds`` (or ``frames``) after ``observed`` (``(T_obs, D)``);
-        ``threads`` as for :meth:`forecast`."""
+        ``threads`` as for :meth:`forecast`. ``root``: how the world root is forecast (one of
+        :data:`forecast.trajectory.METHODS`, written into the rollout's ``root`` and its
+        ``meta["trajectory"]``), or None for no world root. ``meta``: more for the rollout's
+        ``meta``."""
         if frames is None:
             if seconds is None:
                 raise UserError("give seconds or frames to forecast")
             frames = int(round(float(seconds) * self.fps))
         observed = np.asarray(observed, dtype=np.float64)
         predicted = self.forecast(observed, frames, threads=threads)
+        info = dict(meta or {})
+        world = None
+        if root is not None:
+            predicted, world = self._world_root(observed, predicted, trajectory.check_method(root))
+            info["trajectory"] = root
         return Rollout(
             skeleton=self.skeleton, fps=self.fps, observed=observed, predicted=predicted,
-            method=self.method, ground_truth=ground_truth, space=self.space,
+            method=self.method, ground_truth=ground_truth, space=self.space, root=world,
+            meta=info,
         )  # fmt: skip
+
+    def _world_root(
+        self, observed: np.ndarray, predicted: np.ndarray, method: str
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The forecast with its root moved onto the ``method``'s track, and the world root."""
+        sk = self.skeleton
+        if self.space == "positions":
+            J = sk.num_joints
+            obs = observed.reshape(len(observed), J, 3)
+            pred = predicted.reshape(len(predicted), J, 3).copy()
+            if method != "model":
+                # Joint tracks carry no root rotation to turn: the body is moved, not turned.
+                up = trajectory.up_axis(sk)
+                track = _track_of_positions(obs, len(pred), self.fps, up, method, sk.size)
+                shift = track - pred[:, 0]
+                pred += (shift - np.outer(shift @ up, up))[:, None]
+            flat = pred.reshape(len(pred), -1)
+            return flat, np.concatenate([obs[:, 0], pred[:, 0]])
+        if method != "model":
+            up = trajectory.up_axis(sk)
+            track = trajectory.extrapolate(observed, len(predicted), self.fps, up, method,
+                                           size=sk.size)  # fmt: skip
+            predicted = trajectory.apply(predicted, observed, track)
+        return predicted, trajectory.world_root(observed, predicted)
+
+
+def _track_of_positions(obs: np.ndarray, horizon: int, fps: float, up: np.ndarray, method: str,
+                        size: float) -> np.ndarray:  # fmt: skip
+    """The root path of joint tracks ``obs (T, J, 3)``, extrapolated as free vectors would be:
+    a root frame with no rotation at joint 0's positions."""
+    frames = np.zeros((len(obs), 6))
+    frames[:, 3:] = obs[:, 0]  # with no rotation the twist's nu is the translation
+    return trajectory.extrapolate(frames, horizon, fps, up, method, size=size).positions

@@ -6,7 +6,7 @@ import argparse
 import time
 from pathlib import Path
 
-from forecast import datasets
+from forecast import datasets, trajectory
 from forecast.cli import MAX_SECONDS, add_threads_option, positive_int, seconds_arg
 from forecast.errors import UserError
 from forecast.forecaster import Forecaster, model_arrays
@@ -52,9 +52,11 @@ def forecast_motion(
     start: int | None = None,
     seconds: float = 50.0,
     threads: int | None = None,
+    root: str | None = trajectory.DEFAULT,
 ) -> Rollout:
     """Observe the frames before ``start`` (default: the forecaster's observed length) and
-    forecast ``seconds``; the ground truth is whatever of the recording follows."""
+    forecast ``seconds``; the ground truth is whatever of the recording follows. ``root``: the
+    world root's forecast (:meth:`Forecaster.predict`)."""
     if motion.skeleton.parents != fc.skeleton.parents or motion.skeleton.dof != fc.skeleton.dof:
         raise UserError(
             f"{motion.source or motion.name}: skeleton {motion.skeleton.name!r} does not match "
@@ -76,7 +78,7 @@ def forecast_motion(
     observed = frames[max(0, start - fc.observed) : start]
     truth = frames[start : start + horizon]
     truth = truth if len(truth) else None
-    return fc.predict(observed, frames=horizon, ground_truth=truth, threads=threads)
+    return fc.predict(observed, frames=horizon, ground_truth=truth, threads=threads, root=root)
 
 
 def _handle(args: argparse.Namespace) -> int:
@@ -86,7 +88,8 @@ def _handle(args: argparse.Namespace) -> int:
     else:
         fc = Forecaster.load(args.model)
     started = time.perf_counter()
-    rollout = forecast_motion(fc, motion, args.start, args.seconds, args.threads)
+    root = None if args.trajectory == "none" else args.trajectory
+    rollout = forecast_motion(fc, motion, args.start, args.seconds, args.threads, root)
     elapsed = time.perf_counter() - started
     rollout.save(args.output)
     gt = 0 if rollout.ground_truth is None else len(rollout.ground_truth)
@@ -129,6 +132,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="first forecast frame (default: after the observed frames)")  # fmt: skip
     p.add_argument("--seconds", type=seconds_arg, default=50.0,
                    help=f"forecast length (default 50, at most {MAX_SECONDS:g})")  # fmt: skip
+    p.add_argument("--trajectory", default=trajectory.DEFAULT,
+                   choices=[*trajectory.METHODS, "none"],
+                   help="how the world root is forecast (default body_frame: the observed "
+                   "velocity and yaw rate in the body's frame, decayed; model: the model's own "
+                   "root; none: no world root)")  # fmt: skip
     p.add_argument("-o", "--output", required=True, help="Rollout file to write (.npz)")
     add_threads_option(p, "forecast")
     p.set_defaults(func=_handle)

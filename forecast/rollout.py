@@ -15,6 +15,11 @@ A ``.npz`` with
 ``method``          the forecaster's name
 ``root``            optional ``(T_obs + T, 3)``: a world root trajectory, when the forecaster
                     predicts one (ground contact metrics need it)
+``meta``            optional JSON object: what was done to the input or the forecast, e.g.
+                    ``trajectory`` (how ``root`` was forecast, :mod:`forecast.trajectory`),
+                    ``retargeted_from`` (the recording was on another skeleton,
+                    :mod:`forecast.retarget`), ``keypoints`` (fitted from a keypoint layout,
+                    :mod:`forecast.keypoints`)
 =================  ==========================================================================
 
 Positions are derived, never stored as truth (except in the ``positions`` space, where they are
@@ -26,7 +31,7 @@ from __future__ import annotations
 import io
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -51,6 +56,7 @@ class Rollout:
     ground_truth: np.ndarray | None = None
     space: str = "lie"
     root: np.ndarray | None = None
+    meta: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.space not in SPACES:
@@ -79,6 +85,12 @@ class Rollout:
             object.__setattr__(self, "root", root)
         if not (self.fps > 0 and math.isfinite(self.fps)):
             raise UserError(f"rollout: fps must be a positive number, got {self.fps}")
+        if not isinstance(self.meta, dict):
+            raise UserError(f"rollout: meta must be a JSON object, got {type(self.meta).__name__}")
+        try:
+            object.__setattr__(self, "meta", json.loads(json.dumps(self.meta)))
+        except (TypeError, ValueError) as exc:
+            raise UserError(f"rollout: meta is not JSON: {exc}") from None
 
     @property
     def dim(self) -> int:
@@ -110,6 +122,8 @@ class Rollout:
             arrays["ground_truth"] = self.ground_truth
         if self.root is not None:
             arrays["root"] = self.root
+        if self.meta:
+            arrays["meta"] = np.array(json.dumps(self.meta, sort_keys=True))
         buffer = io.BytesIO()
         np.savez_compressed(buffer, **arrays)
         return write_atomic(path, buffer.getvalue())
@@ -147,7 +161,21 @@ def load(path: str | Path) -> Rollout:
             ground_truth=data.get("ground_truth"),
             space=fileio.text(data, "space", where, default="lie"),
             root=data.get("root"),
+            meta=_meta(data, where),
         )
     except UserError as exc:
         message = str(exc)
         raise DataError(message if message.startswith(where) else f"{where}: {message}") from None
+
+
+def _meta(data: dict, where: str) -> dict:
+    if "meta" not in data:
+        return {}
+    text = fileio.text(data, "meta", where)
+    try:
+        meta = json.loads(text)
+    except (json.JSONDecodeError, RecursionError):
+        raise DataError(f"{where}: meta is not valid JSON") from None
+    if not isinstance(meta, dict):
+        raise DataError(f"{where}: meta must be a JSON object")
+    return meta

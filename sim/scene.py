@@ -138,6 +138,9 @@ class Scene:
     outlines: list[np.ndarray]  # (F, P, 3) per panel: the points its camera keeps in view
     shots: framing.Shots
     grid: framing.Grid
+    up: np.ndarray
+    floor: float
+    size: float  # the skeleton's
 
 
 def build(skeleton: Skeleton, frames: list[np.ndarray], paths: list[np.ndarray], fps: float,
@@ -172,4 +175,22 @@ def build(skeleton: Skeleton, frames: list[np.ndarray], paths: list[np.ndarray],
     reach = 0.0 if shape is not None else 0.06 * skeleton.size
     vw, vh = grid.viewport
     shots = framing.follow(outlines, R, fps, vw, vh, reach, 0.5 * skeleton.size)
-    return Scene(model, placed, outlines, shots, grid)
+    return Scene(model, placed, outlines, shots, grid, up, floor, skeleton.size)
+
+
+TRAIL_SECONDS = 6.0
+TRAIL_STEP_S = 0.2
+
+
+def trail_points(root: np.ndarray, t: int, fps: float, up: np.ndarray, floor: float,
+                 observed: int) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """The root's ground track over the :data:`TRAIL_SECONDS` before frame ``t``: points on the
+    floor every :data:`TRAIL_STEP_S` (``(K, 3)``), and whether each was observed (``(K,)``).
+    On a floor of uniform squares the camera that follows a body hides its travel; the trail
+    shows where it went."""
+    step = max(1, int(round(TRAIL_STEP_S * fps)))
+    first = max(0, t - int(round(TRAIL_SECONDS * fps)))
+    idx = np.arange(t - (t - first) // step * step, t + 1, step)
+    p = root[idx]
+    p = p - np.outer(p @ up - floor, up)
+    return p, idx < observed

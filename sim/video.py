@@ -45,8 +45,9 @@ from forecast.errors import UserError
 from forecast.fileio import temporary_beside
 from forecast.rollout import Rollout
 from sim import drive, framing, overlay, poses, shapes
+from sim import scene as scene_module
 from sim.offscreen import open_renderer
-from sim.scene import Scene, build
+from sim.scene import Scene, build, trail_points
 
 FORMATS = (".mp4", ".gif")
 MAX_SIDE = 4096
@@ -408,6 +409,7 @@ def _frames(renderer: mujoco.Renderer, plan: Plan, height: int, writer,
                 data.cam_xpos[cam_id] = shots.pos[n, i]
                 data.cam_xmat[cam_id] = shots.mat
                 renderer.update_scene(data, camera, option)
+                _draw_trail(renderer.scene, scene, b, t)
                 renderer.render(out=view)
                 x, y = grid.origin(i)
                 frame[y + grid.title : y + grid.title + H, x : x + W] = view
@@ -416,6 +418,35 @@ def _frames(renderer: mujoco.Renderer, plan: Plan, height: int, writer,
             strip.draw(frame, strip_y, clock)
             writer.send(frame)
             bar.update()
+
+
+def _draw_trail(mjv: mujoco.MjvScene, scene, body: _Body, t: int) -> None:
+    """The body's recent ground track as flat discs on the floor, added to the panel's scene
+    after its own geoms: where observed grey, where forecast the panel's colour, both muted
+    toward the floor's so that the trail never outshines (or is taken for) the body."""
+    points, seen = trail_points(body.positions[:, 0], t, body.fps, scene.up, scene.floor,
+                                body.observed)  # fmt: skip
+    radius = 0.02 * scene.size
+    mat = _level_mat(scene.up)
+    for p, obs in zip(points, seen, strict=True):
+        if mjv.ngeom >= mjv.maxgeom:
+            return
+        rgb = TRAIL_MIX * np.asarray(OBSERVED_RGB if obs else body.rgb) + (1 - TRAIL_MIX) * FLOOR
+        mujoco.mjv_initGeom(mjv.geoms[mjv.ngeom], mujoco.mjtGeom.mjGEOM_CYLINDER,
+                            np.array([radius, radius, radius * 0.05]),
+                            p + scene.up * radius * 0.1, mat, np.array([*rgb, 1.0]))  # fmt: skip
+        mjv.ngeom += 1
+
+
+TRAIL_MIX = 0.3
+FLOOR = np.asarray(scene_module.FLOOR_RGB[1])
+
+
+def _level_mat(up: np.ndarray) -> np.ndarray:
+    """A row-major 3x3 rotation whose z axis is ``up`` (a disc lying on the floor)."""
+    x = np.cross([0.0, 1.0, 0.0] if abs(up[1]) < 0.9 else [1.0, 0.0, 0.0], up)
+    x /= np.linalg.norm(x)
+    return np.stack([x, np.cross(up, x), up], axis=-1).reshape(9)
 
 
 def _has(model: mujoco.MjModel, material: str) -> bool:

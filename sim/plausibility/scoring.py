@@ -132,6 +132,12 @@ def score(
             f"the input rotates joints the skeleton fixes (up to "
             f"{math.degrees(traj.welded_deviation):.3g} deg); the model shows them at rest"
         )
+    if traj.has_root and "trajectory" in rollout.meta:
+        notes.append(f"root: forecast by the {rollout.meta['trajectory']} trajectory")
+    if "retargeted_from" in rollout.meta:
+        notes.append(f"input: {rollout.meta['retargeted_from'].get('summary', 'retargeted')}")
+    if "keypoints" in rollout.meta:
+        notes.append(f"input: {rollout.meta['keypoints'].get('summary', 'fitted keypoints')}")
     if not spectra:
         notes.append("spectrum: skipped")
     if "joint_limits" in terms and "joint_limits.frame_excess_deg" not in stats.windows:
@@ -147,6 +153,7 @@ def score(
         "fps": rollout.fps,
         "frames": {"observed": len(rollout.observed), "predicted": len(rollout.predicted)},
         "has_root": traj.has_root,
+        "rollout_meta": dict(rollout.meta),
         "reference": {
             "source": stats.source,
             "frames": stats.frames,
