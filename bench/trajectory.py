@@ -27,7 +27,8 @@ LONG_HORIZONS_S = (1, 2, 5, 10, 20, 40)
 DATASETS = {"cmu": "cmu_mocap_expmap", "fish": "animals", "mouse": "animals"}
 
 
-def _errors(observed, future, fps: float, up, method: str, decay: float, size: float):
+def _errors(observed, future, fps: float, up, method: str, decay, size: float, skeleton):
+    decay = trajectory.decay_for(skeleton) if decay is None else decay
     track = trajectory.extrapolate(
         observed, len(future), fps, up, method, decay_seconds=decay, size=size
     )
@@ -47,7 +48,9 @@ def protocol(name: str, data_dir: Path, decay: float) -> dict:
     for i, w in enumerate(ws):
         up = trajectory.up_axis(sk)
         for m in KINEMATIC:
-            per[m].append(_errors(obs[i], w.future_frames(), ws.fps, up, m, decay, sk.size)[frames])
+            per[m].append(
+                _errors(obs[i], w.future_frames(), ws.fps, up, m, decay, sk.size, sk)[frames]
+            )
         own = trajectory.root_transforms(pred[i])[1]
         truth = trajectory.root_transforms(w.future_frames())[1]
         per["model"].append(trajectory.position_error(own, truth, up)[frames])
@@ -70,7 +73,7 @@ def long_windows(name: str, data_dir: Path, split: str, decay: float) -> dict:
             up = trajectory.up_axis(sk)
             travel = trajectory.observed_speed(obs, fps, up) >= trajectory.MIN_SPEED * sk.size
             for m in KINEMATIC:
-                err = _errors(obs, future, fps, up, m, decay, sk.size)
+                err = _errors(obs, future, fps, up, m, decay, sk.size, sk)
                 for h in LONG_HORIZONS_S:
                     if len(err) >= h * fps:
                         per[m][h].append(float(err[int(h * fps) - 1]))
@@ -90,7 +93,7 @@ def _means(per: dict) -> dict:
             for m, d in per.items()}  # fmt: skip
 
 
-def run(data_dir: Path, decay: float, split: str = "test") -> dict:
+def run(data_dir: Path, decay: float | None, split: str = "test") -> dict:
     out = {"decay_seconds": decay, "fit_seconds": trajectory.FIT_SECONDS, "split": split}
     for name in DATASETS:
         entry = {"long": long_windows(name, data_dir, split, decay)}
@@ -105,8 +108,9 @@ def _fmt(x) -> str:
 
 
 def format_table(result: dict) -> str:
-    lines = [f"root position error (horizontal), decay {result['decay_seconds']:g} s, "
-             f"{result['split']} split"]  # fmt: skip
+    decay = result["decay_seconds"]
+    decay = "per skeleton" if decay is None else f"{decay:g} s"
+    lines = [f"root position error (horizontal), decay {decay}, {result['split']} split"]
     for name in DATASETS:
         r = result[name]
         if "protocol" in r:
@@ -128,8 +132,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="hmrsim bench trajectory",
                                      description=__doc__.splitlines()[0])  # fmt: skip
     parser.add_argument("--data-dir", default="../shared/data", help="the shared data folder")
-    parser.add_argument("--decay", type=float, default=trajectory.DECAY_SECONDS,
-                        help="body_frame decay time constant, seconds (0: none)")  # fmt: skip
+    parser.add_argument("--decay", type=float, default=None,
+                        help="body_frame decay time constant, seconds (0: none; default "
+                        "per skeleton: 4 s for humans, 1 s for animals)")  # fmt: skip
     parser.add_argument("--split", default="test", choices=["train", "test"])
     parser.add_argument("--json", help="write the result as JSON")
     args = parser.parse_args(argv)

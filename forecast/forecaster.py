@@ -207,7 +207,8 @@ class Forecaster:
         if method != "model":
             up = trajectory.up_axis(sk)
             track = trajectory.extrapolate(observed, len(predicted), self.fps, up, method,
-                                           size=sk.size)  # fmt: skip
+                                           size=sk.size,
+                                           decay_seconds=trajectory.decay_for(sk))  # fmt: skip
             predicted = trajectory.apply(predicted, observed, track)
         return predicted, trajectory.world_root(observed, predicted)
 
@@ -218,4 +219,5 @@ def _track_of_positions(obs: np.ndarray, horizon: int, fps: float, up: np.ndarra
     a root frame with no rotation at joint 0's positions."""
     frames = np.zeros((len(obs), 6))
     frames[:, 3:] = obs[:, 0]  # with no rotation the twist's nu is the translation
-    return trajectory.extrapolate(frames, horizon, fps, up, method, size=size).positions
+    return trajectory.extrapolate(frames, horizon, fps, up, method, size=size,
+                                  decay_seconds=trajectory.DECAY_SECONDS).positions  # fmt: skip

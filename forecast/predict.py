@@ -6,7 +6,7 @@ import argparse
 import time
 from pathlib import Path
 
-from forecast import datasets, trajectory
+from forecast import datasets, retarget, trajectory
 from forecast.cli import MAX_SECONDS, add_threads_option, positive_int, seconds_arg
 from forecast.errors import UserError
 from forecast.forecaster import Forecaster, model_arrays
@@ -56,16 +56,10 @@ def forecast_motion(
 ) -> Rollout:
     """Observe the frames before ``start`` (default: the forecaster's observed length) and
     forecast ``seconds``; the ground truth is whatever of the recording follows. ``root``: the
-    world root's forecast (:meth:`Forecaster.predict`)."""
-    if motion.skeleton.parents != fc.skeleton.parents or motion.skeleton.dof != fc.skeleton.dof:
-        raise UserError(
-            f"{motion.source or motion.name}: skeleton {motion.skeleton.name!r} does not match "
-            f"the model's {fc.skeleton.name!r}"
-        )
-    if abs(motion.fps - fc.fps) > 1e-6:
-        raise UserError(
-            f"{motion.source or motion.name}: {motion.fps:g} fps, the model runs at {fc.fps:g} fps"
-        )
+    world root's forecast (:meth:`Forecaster.predict`). A recording on another skeleton or at
+    another frame rate is first carried onto the model's (:func:`forecast.retarget.retarget`;
+    the rollout's ``meta["retargeted_from"]`` says what was changed)."""
+    motion, changed = retarget.retarget(motion, fc.skeleton, fc.fps)
     frames = model_arrays(motion, fc.space)
     start = fc.observed if start is None else int(start)
     if start < 1 or start > len(frames):
@@ -78,7 +72,9 @@ def forecast_motion(
     observed = frames[max(0, start - fc.observed) : start]
     truth = frames[start : start + horizon]
     truth = truth if len(truth) else None
-    return fc.predict(observed, frames=horizon, ground_truth=truth, threads=threads, root=root)
+    meta = {"retargeted_from": changed} if changed else None
+    return fc.predict(observed, frames=horizon, ground_truth=truth, threads=threads, root=root,
+                      meta=meta)  # fmt: skip
 
 
 def _handle(args: argparse.Namespace) -> int:
@@ -93,6 +89,8 @@ def _handle(args: argparse.Namespace) -> int:
     elapsed = time.perf_counter() - started
     rollout.save(args.output)
     gt = 0 if rollout.ground_truth is None else len(rollout.ground_truth)
+    if "retargeted_from" in rollout.meta:
+        print(rollout.meta["retargeted_from"]["summary"])
     print(
         f"{fc.method}: {len(rollout.predicted)} frames ({args.seconds:g} s at {fc.fps:g} fps) "
         f"after {len(rollout.observed)} observed of {motion.name or motion.source} in "

@@ -9,9 +9,10 @@ track and heading are forecast separately, by a kinematic extrapolation:
     The root's mean horizontal velocity and yaw rate (about the vertical) over the last
     :data:`FIT_SECONDS` of the observation. The velocity is held in the *body's* frame: it turns
     with the heading, which turns at the yaw rate, so a body walking a curve keeps walking it.
-    Both decay as ``exp(-t / tau)`` with ``tau`` = :data:`DECAY_SECONDS`: a forecast cannot
-    know how long a walk lasts, and an undamped velocity carries a 50 s forecast a long way off
-    when the walk had ended (the comparison in the README picked ``tau``). A mean speed below
+    Both decay as ``exp(-t / tau)`` (:func:`decay_for`: 4 s for skeletons that stand, the
+    humans, 1 s for the animals): a forecast cannot know how long a walk lasts, and an undamped
+    velocity carries a 50 s forecast a long way off when the walk had ended (the comparison in
+    the README picked ``tau``). A mean speed below
     :data:`MIN_SPEED` skeleton sizes per second is taken for sway and the root is held.
 ``constant_velocity``
     The same mean velocity held in the world frame, heading held (a straight line for ever).
@@ -40,11 +41,13 @@ from forecast.skeleton import Skeleton
 METHODS = ("body_frame", "constant_velocity", "hold", "model")
 DEFAULT = "body_frame"
 # Chosen on the training recordings (README, "Root trajectories"): a window most of a gait
-# cycle long (shorter follows the sway of each step), a one-second decay, and a speed below
-# which the mean velocity is sway on the spot, not travel.
+# cycle long (shorter follows the sway of each step), a speed below which the mean velocity is
+# sway on the spot, not travel, and the decay: people walk on steadily (4 s did as well as no
+# decay on the CMU training files up to 10 s), mice and fish dart and stop (1 s was best).
 FIT_SECONDS = 0.8
-DECAY_SECONDS = 1.0
 MIN_SPEED = 0.2  # skeleton sizes per second
+DECAY_SECONDS = 1.0
+DECAY_SECONDS_STANDING = 4.0
 
 
 @dataclass(frozen=True)
@@ -72,6 +75,12 @@ def up_axis(skeleton: Skeleton) -> np.ndarray:
     if np.ptp(rest[:, 1]) >= 0.5 * skeleton.size:
         return np.array([0.0, 1.0, 0.0])
     return np.array([0.0, 0.0, 1.0])
+
+
+def decay_for(skeleton: Skeleton) -> float:
+    """The ``body_frame`` decay time constant (seconds) for a skeleton (module docstring)."""
+    standing = up_axis(skeleton)[1] == 1.0
+    return DECAY_SECONDS_STANDING if standing else DECAY_SECONDS
 
 
 def root_transforms(frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

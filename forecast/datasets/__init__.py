@@ -91,7 +91,7 @@ def register(name: str, factory: Callable[..., Dataset]) -> None:
     _DEFAULTS.pop(name, None)
 
 
-_BY_SUFFIX = {".bvh": "bvh", ".amc": "asfamc", ".npz": "npz"}
+_BY_SUFFIX = {".bvh": "bvh", ".amc": "asfamc", ".asf": "asfamc", ".npz": "npz"}
 
 
 def format_of(path: str | Path) -> str:
@@ -107,8 +107,9 @@ def format_of(path: str | Path) -> str:
                 f"name it with --dataset ({', '.join(available())})"
             )
         return kind
+    # A folder's .asf files are the skeletons of its .amc files, not more recordings.
     kinds = sorted({_BY_SUFFIX[p.suffix.lower()] for p in path.rglob("*")
-                    if p.suffix.lower() in _BY_SUFFIX})  # fmt: skip
+                    if p.suffix.lower() in _BY_SUFFIX and p.suffix.lower() != ".asf"})  # fmt: skip
     if len(kinds) != 1:
         found = f"files of several formats ({', '.join(kinds)})" if kinds else (
             "no .bvh, .amc or .npz files"
@@ -123,7 +124,8 @@ def load_path(path: str | Path, dataset: str | None = None, **options) -> list[M
     ``dataset`` names the loader (any registered name; for ``h36m``, ``cmu``, ``fish`` and
     ``mouse`` a single ``.txt`` file is read with that dataset's layout, a folder as the
     dataset's train and test splits); without it :func:`format_of` decides (``.bvh``, ``.amc``
-    with its ASF beside it, ``.npz``). ``options`` go to the dataset (e.g. ``scale`` for BVH)."""
+    with its ASF beside it, ``.asf`` with its ``.amc`` files beside it, ``.npz``). ``options``
+    go to the dataset (e.g. ``scale`` for BVH)."""
     path = Path(path).expanduser()
     if not path.exists():
         raise DataError(f"{path}: no such file or folder")

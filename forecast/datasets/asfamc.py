@@ -381,3 +381,23 @@ def find_asf(amc_path: str | Path) -> Path:
         f"{amc_path}: no skeleton file {cand.name} beside it"
         + (f" (and {len(found)} other .asf files, which is ambiguous)" if found else "")
     )
+
+
+def amc_files(asf_path: str | Path) -> list[Path]:
+    """The ``.amc`` files beside an ASF that belong to it (:func:`find_asf` names it for them):
+    ``<subject>_*.amc`` for CMU's ``<subject>.asf``, or every one when it is the folder's only
+    ASF. None is an error naming the ASF."""
+    asf_path = Path(asf_path)
+    found = []
+    for amc in sorted(asf_path.parent.glob("*.amc")):
+        try:
+            if find_asf(amc).resolve() == asf_path.resolve():
+                found.append(amc)
+        except DataError:
+            continue
+    if not found:
+        raise DataError(
+            f"{asf_path}: no motion files beside it (an ASF is a skeleton; its .amc files, "
+            f"e.g. {asf_path.stem}_01.amc, hold the motion)"
+        )
+    return found

@@ -90,6 +90,11 @@ class ASFAMCDataset(FileDataset):
         self.fps, self.units = float(fps), units
 
     def load_file(self, path: Path) -> list[Motion]:
+        """One ``.amc`` on the ASF beside it, or, for an ``.asf``, every ``.amc`` beside it that
+        is its subject's."""
+        if path.suffix.lower() == ".asf":
+            return [asfamc.load_asfamc(path, amc, fps=self.fps, units=self.units)
+                    for amc in asfamc.amc_files(path)]  # fmt: skip
         return [asfamc.load_asfamc(asfamc.find_asf(path), path, fps=self.fps, units=self.units)]
 
 
