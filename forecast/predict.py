@@ -6,8 +6,9 @@ import argparse
 import time
 from pathlib import Path
 
-from forecast import datasets, retarget, trajectory
-from forecast.cli import MAX_SECONDS, add_threads_option, positive_int, seconds_arg
+from forecast import datasets, keypoints, retarget, trajectory
+from forecast import skeleton as skeletons
+from forecast.cli import MAX_SECONDS, add_threads_option, fps_arg, positive_int, seconds_arg
 from forecast.errors import UserError
 from forecast.forecaster import Forecaster, model_arrays
 from forecast.motion import Motion
@@ -72,25 +73,31 @@ def forecast_motion(
     observed = frames[max(0, start - fc.observed) : start]
     truth = frames[start : start + horizon]
     truth = truth if len(truth) else None
-    meta = {"retargeted_from": changed} if changed else None
+    meta = {"retargeted_from": changed} if changed else {}
+    if "keypoints" in motion.meta:
+        meta["keypoints"] = motion.meta["keypoints"]
     return fc.predict(observed, frames=horizon, ground_truth=truth, threads=threads, root=root,
                       meta=meta)  # fmt: skip
 
 
 def _handle(args: argparse.Namespace) -> int:
-    motion = resolve_input(args.input, args.data_dir, args.split, args.sequence, args.dataset)
-    if args.model == "zero_velocity":
-        fc = Forecaster.zero_velocity(motion.skeleton, motion.fps)
+    fc = None if args.model == "zero_velocity" else Forecaster.load(args.model)
+    if args.keypoints:
+        fps = args.fps or (fc.fps if fc is not None else skeletons.get("cmu").fps)
+        motion = keypoints.load(args.input, args.keypoints, fps, up=args.up)
     else:
-        fc = Forecaster.load(args.model)
+        motion = resolve_input(args.input, args.data_dir, args.split, args.sequence, args.dataset)
+    if fc is None:
+        fc = Forecaster.zero_velocity(motion.skeleton, motion.fps)
     started = time.perf_counter()
     root = None if args.trajectory == "none" else args.trajectory
     rollout = forecast_motion(fc, motion, args.start, args.seconds, args.threads, root)
     elapsed = time.perf_counter() - started
     rollout.save(args.output)
     gt = 0 if rollout.ground_truth is None else len(rollout.ground_truth)
-    if "retargeted_from" in rollout.meta:
-        print(rollout.meta["retargeted_from"]["summary"])
+    for key in ("keypoints", "retargeted_from"):
+        if key in rollout.meta:
+            print(rollout.meta[key]["summary"])
     print(
         f"{fc.method}: {len(rollout.predicted)} frames ({args.seconds:g} s at {fc.fps:g} fps) "
         f"after {len(rollout.observed)} observed of {motion.name or motion.source} in "
@@ -110,7 +117,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "../shared/data/animals -o mouse.npz\n"
             "  hmrsim predict --model zero_velocity --input walk.bvh --start 200 --seconds 10 "
             "-o walk.npz\n"
-            "  hmrsim predict --model cmu_hmr --input walking_1.txt --dataset cmu -o walk.npz"
+            "  hmrsim predict --model cmu_hmr --input walking_1.txt --dataset cmu -o walk.npz\n"
+            "  hmrsim predict --model cmu_hmr --input 01_01.amc -o s01.npz   # another subject\n"
+            "  hmrsim predict --model cmu_hmr --input kp.npy --keypoints coco17 --fps 30 "
+            "-o kp.npz"
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -130,6 +140,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="first forecast frame (default: after the observed frames)")  # fmt: skip
     p.add_argument("--seconds", type=seconds_arg, default=50.0,
                    help=f"forecast length (default 50, at most {MAX_SECONDS:g})")  # fmt: skip
+    p.add_argument("--keypoints", metavar="LAYOUT", choices=sorted(keypoints.LAYOUTS),
+                   help="--input is a file of 3-D keypoints (.npy, .npz or text; (T, K, 3)) in "
+                   f"this layout ({', '.join(keypoints.LAYOUTS)}), fitted onto the cmu "
+                   "skeleton (docs/keypoints.md)")  # fmt: skip
+    p.add_argument("--fps", type=fps_arg,
+                   help="the keypoints' frame rate (default: the model's)")  # fmt: skip
+    p.add_argument("--up", default="y", choices=["y", "z"],
+                   help="the keypoints' vertical axis (default y)")  # fmt: skip
     p.add_argument("--trajectory", default=trajectory.DEFAULT,
                    choices=[*trajectory.METHODS, "none"],
                    help="how the world root is forecast (default body_frame: the observed "

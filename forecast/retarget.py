@@ -110,11 +110,23 @@ def _leg_length(skeleton: Skeleton, rest: np.ndarray, hip: int, ankle: int) -> f
 
 
 def resample(motion: Motion, fps: float) -> Motion:
-    """An exp-map motion at another frame rate (module docstring, step 4)."""
+    """A motion at another frame rate (module docstring, step 4; joint tracks linearly)."""
     if abs(motion.fps - fps) < 1e-9:
         return motion
     ratio = motion.fps / fps
-    if abs(ratio - round(ratio)) < 1e-9 and round(ratio) >= 1:
+    whole = abs(ratio - round(ratio)) < 1e-9 and round(ratio) >= 1
+    if motion.expmap is None:
+        x = motion.positions
+        if whole:
+            out = x[:: int(round(ratio))]
+        else:
+            t = np.arange(0.0, (len(x) - 1) / motion.fps + 1e-12, 1.0 / fps) * motion.fps
+            i = np.minimum(np.floor(t).astype(int), max(len(x) - 2, 0))
+            f = (t - i)[:, None, None]
+            out = x[i] * (1 - f) + x[np.minimum(i + 1, len(x) - 1)] * f
+        return Motion(motion.skeleton, float(fps), positions=out, source=motion.source,
+                      name=motion.name, meta=dict(motion.meta))  # fmt: skip
+    if whole:
         e = motion.expmap[:: int(round(ratio))]
     else:
         T, J = motion.num_frames, motion.skeleton.num_joints
@@ -144,11 +156,7 @@ def retarget(motion: Motion, target: Skeleton, fps: float | None = None) -> tupl
     if same and source.joint_names == target.joint_names and source.same_bones(target):
         if abs(motion.fps - fps) < 1e-9:
             return motion, {}
-        out = resample(motion, fps) if motion.expmap is not None else None
-        if out is None:
-            raise UserError(f"{where}: a joint-track recording at {motion.fps:g} fps; the model "
-                            f"runs at {fps:g} fps")  # fmt: skip
-        return out, _describe(motion, target, "same skeleton", {}, 0.0, 1.0, fps)
+        return resample(motion, fps), _describe(motion, target, "same skeleton", {}, 0.0, 1.0, fps)
     if motion.expmap is None:
         raise UserError(
             f"{where}: joint tracks on skeleton {source.name!r} cannot be retargeted onto "
@@ -221,13 +229,15 @@ def _describe(motion: Motion, target: Skeleton, scheme: str, match: dict[int, in
     source = motion.skeleton
     moving = [j for j in range(target.num_joints) if target.dof[j] > 0]
     unmatched = [target.joint_names[j] for j in moving if j not in match] if match else []
-    summary = (
-        f"retargeted from skeleton {source.name!r} ({motion.fps:g} fps) onto {target.name!r} "
-        f"({fps:g} fps)"
-        + (f" by joint names ({scheme}; {len(moving) - len(unmatched)} of {len(moving)} moving "
-           f"joints matched, rest directions corrected by up to {worst:.1f} deg, root x "
-           f"{scale:.4g})" if match else "")
-    )  # fmt: skip
+    if not match:
+        summary = f"resampled from {motion.fps:g} to {fps:g} fps"
+    else:
+        summary = (
+            f"retargeted from skeleton {source.name!r} ({motion.fps:g} fps) onto "
+            f"{target.name!r} ({fps:g} fps) by joint names ({scheme}; "
+            f"{len(moving) - len(unmatched)} of {len(moving)} moving joints matched, rest "
+            f"directions corrected by up to {worst:.1f} deg, root x {scale:.4g})"
+        )
     return {
         "skeleton": source.name,
         "source": motion.source,
