@@ -147,13 +147,17 @@ def resample(motion: Motion, fps: float) -> Motion:
 
 def retarget(motion: Motion, target: Skeleton, fps: float | None = None) -> tuple[Motion, dict]:
     """``motion`` on ``target`` at ``fps`` (default the target's), and what was changed
-    (module docstring). A motion already on ``target`` at ``fps`` comes back as it is, with an
-    empty dict."""
+    (module docstring). A motion on a skeleton of the same tree and degrees of freedom (and, for
+    exp-maps of the same joints, the same bones) at ``fps`` comes back as it is, with an empty
+    dict; at another rate it is only resampled."""
     fps = float(fps if fps is not None else target.fps)
     source = motion.skeleton
     where = motion.source or motion.name or "recording"
-    same = source.parents == target.parents and source.dof == target.dof
-    if same and source.joint_names == target.joint_names and source.same_bones(target):
+    same_tree = source.parents == target.parents and source.dof == target.dof
+    # The same tree is used as it is (the free parameters mean the same), except an exp-map
+    # recording of the same joints with other bones, whose rest directions differ.
+    other_bones = motion.expmap is not None and source.joint_names == target.joint_names
+    if same_tree and not (other_bones and not source.same_bones(target)):
         if abs(motion.fps - fps) < 1e-9:
             return motion, {}
         return resample(motion, fps), _describe(motion, target, "same skeleton", {}, 0.0, 1.0, fps)

@@ -46,7 +46,7 @@ def test_forecast_is_the_same_with_any_thread_count() -> None:
     before = torch.get_num_threads()
     one = fc.forecast(observed, 20)
     assert torch.get_num_threads() == before
-    two = fc.predict(observed, frames=20, threads=2).predicted
+    two = fc.predict(observed, frames=20, threads=2, root="model").predicted
     np.testing.assert_allclose(two, one, rtol=1e-5, atol=1e-5)  # float32 sums
 
 
