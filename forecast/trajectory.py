@@ -12,8 +12,8 @@ track and heading are forecast separately, by a kinematic extrapolation:
     Both decay as ``exp(-t / tau)`` (:func:`decay_for`: 4 s for skeletons that stand, the
     humans, 1 s for the animals): a forecast cannot know how long a walk lasts, and an undamped
     velocity carries a 50 s forecast a long way off when the walk had ended (the comparison in
-    the README picked ``tau``). A mean speed below
-    :data:`MIN_SPEED` skeleton sizes per second is taken for sway and the root is held.
+    the README picked ``tau``). A mean speed below :data:`MIN_SPEED` skeleton sizes per second
+    is taken for sway and the root is held.
 ``constant_velocity``
     The same mean velocity held in the world frame, heading held (a straight line for ever).
 ``hold``
@@ -40,7 +40,7 @@ from forecast.skeleton import Skeleton
 
 METHODS = ("body_frame", "constant_velocity", "hold", "model")
 DEFAULT = "body_frame"
-# Chosen on the training recordings (README, "Root trajectories"): a window most of a gait
+# Chosen on the training recordings (README, "Anticipation"): a window most of a gait
 # cycle long (shorter follows the sway of each step), a speed below which the mean velocity is
 # sway on the spot, not travel, and the decay: people walk on steadily (4 s did as well as no
 # decay on the CMU training files up to 10 s), mice and fish dart and stop (1 s was best).
@@ -61,6 +61,7 @@ class RootTrack:
 
 
 def check_method(method: str) -> str:
+    """``method`` if it is one of :data:`METHODS`, else a :class:`UserError` listing them."""
     if method not in METHODS:
         raise UserError(f"trajectory {method!r}: unknown; choose one of {', '.join(METHODS)}")
     return method
@@ -69,8 +70,9 @@ def check_method(method: str) -> str:
 def up_axis(skeleton: Skeleton) -> np.ndarray:
     """The vertical: +y where the rest pose stands along y (the human skeletons, whose data are
     y-up), else +z (the animal tracks' cameras look down on the floor or tank: the simulator's
-    vertical for them, fitted to their reference tracks, is within 2 degrees of +z). A floor
-    fitted to a two-second observation is no better: a mouse's spine leaves its plane."""
+    vertical for them, fitted to their reference tracks, is 1.3 degrees from +z for the mouse,
+    8.5 for the fish). A floor fitted to a two-second observation is worse: a mouse's spine
+    leaves its plane (40 degrees off on the shipped extract)."""
     rest = kinematics.expmap_to_positions(np.zeros(3 + 3 * skeleton.num_joints), skeleton)
     if np.ptp(rest[:, 1]) >= 0.5 * skeleton.size:
         return np.array([0.0, 1.0, 0.0])
