@@ -6,8 +6,9 @@ import argparse
 import time
 from pathlib import Path
 
-from forecast import datasets
-from forecast.cli import MAX_SECONDS, add_threads_option, positive_int, seconds_arg
+from forecast import datasets, keypoints, retarget, trajectory
+from forecast import skeleton as skeletons
+from forecast.cli import MAX_SECONDS, add_threads_option, fps_arg, positive_int, seconds_arg
 from forecast.errors import UserError
 from forecast.forecaster import Forecaster, model_arrays
 from forecast.motion import Motion
@@ -52,18 +53,14 @@ def forecast_motion(
     start: int | None = None,
     seconds: float = 50.0,
     threads: int | None = None,
+    root: str | None = trajectory.DEFAULT,
 ) -> Rollout:
     """Observe the frames before ``start`` (default: the forecaster's observed length) and
-    forecast ``seconds``; the ground truth is whatever of the recording follows."""
-    if motion.skeleton.parents != fc.skeleton.parents or motion.skeleton.dof != fc.skeleton.dof:
-        raise UserError(
-            f"{motion.source or motion.name}: skeleton {motion.skeleton.name!r} does not match "
-            f"the model's {fc.skeleton.name!r}"
-        )
-    if abs(motion.fps - fc.fps) > 1e-6:
-        raise UserError(
-            f"{motion.source or motion.name}: {motion.fps:g} fps, the model runs at {fc.fps:g} fps"
-        )
+    forecast ``seconds``; the ground truth is whatever of the recording follows. ``root``: the
+    world root's forecast (:meth:`Forecaster.predict`). A recording on another skeleton or at
+    another frame rate is first carried onto the model's (:func:`forecast.retarget.retarget`;
+    the rollout's ``meta["retargeted_from"]`` says what was changed)."""
+    motion, changed = retarget.retarget(motion, fc.skeleton, fc.fps)
     frames = model_arrays(motion, fc.space)
     start = fc.observed if start is None else int(start)
     if start < 1 or start > len(frames):
@@ -76,20 +73,31 @@ def forecast_motion(
     observed = frames[max(0, start - fc.observed) : start]
     truth = frames[start : start + horizon]
     truth = truth if len(truth) else None
-    return fc.predict(observed, frames=horizon, ground_truth=truth, threads=threads)
+    meta = {"retargeted_from": changed} if changed else {}
+    if "keypoints" in motion.meta:
+        meta["keypoints"] = motion.meta["keypoints"]
+    return fc.predict(observed, frames=horizon, ground_truth=truth, threads=threads, root=root,
+                      meta=meta)  # fmt: skip
 
 
 def _handle(args: argparse.Namespace) -> int:
-    motion = resolve_input(args.input, args.data_dir, args.split, args.sequence, args.dataset)
-    if args.model == "zero_velocity":
-        fc = Forecaster.zero_velocity(motion.skeleton, motion.fps)
+    fc = None if args.model == "zero_velocity" else Forecaster.load(args.model)
+    if args.keypoints:
+        fps = args.fps or (fc.fps if fc is not None else skeletons.get("cmu").fps)
+        motion = keypoints.load(args.input, args.keypoints, fps, up=args.up)
     else:
-        fc = Forecaster.load(args.model)
+        motion = resolve_input(args.input, args.data_dir, args.split, args.sequence, args.dataset)
+    if fc is None:
+        fc = Forecaster.zero_velocity(motion.skeleton, motion.fps)
     started = time.perf_counter()
-    rollout = forecast_motion(fc, motion, args.start, args.seconds, args.threads)
+    root = None if args.trajectory == "none" else args.trajectory
+    rollout = forecast_motion(fc, motion, args.start, args.seconds, args.threads, root)
     elapsed = time.perf_counter() - started
     rollout.save(args.output)
     gt = 0 if rollout.ground_truth is None else len(rollout.ground_truth)
+    for key in ("keypoints", "retargeted_from"):
+        if key in rollout.meta:
+            print(rollout.meta[key]["summary"])
     print(
         f"{fc.method}: {len(rollout.predicted)} frames ({args.seconds:g} s at {fc.fps:g} fps) "
         f"after {len(rollout.observed)} observed of {motion.name or motion.source} in "
@@ -109,7 +117,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "../shared/data/animals -o mouse.npz\n"
             "  hmrsim predict --model zero_velocity --input walk.bvh --start 200 --seconds 10 "
             "-o walk.npz\n"
-            "  hmrsim predict --model cmu_hmr --input walking_1.txt --dataset cmu -o walk.npz"
+            "  hmrsim predict --model cmu_hmr --input walking_1.txt --dataset cmu -o walk.npz\n"
+            "  hmrsim predict --model cmu_hmr --input 01_01.amc -o s01.npz   # another subject\n"
+            "  hmrsim predict --model cmu_hmr --input kp.npy --keypoints coco17 --fps 30 "
+            "-o kp.npz"
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -129,6 +140,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="first forecast frame (default: after the observed frames)")  # fmt: skip
     p.add_argument("--seconds", type=seconds_arg, default=50.0,
                    help=f"forecast length (default 50, at most {MAX_SECONDS:g})")  # fmt: skip
+    p.add_argument("--keypoints", metavar="LAYOUT", choices=sorted(keypoints.LAYOUTS),
+                   help="--input is a file of 3-D keypoints (.npy, .npz or text; (T, K, 3)) in "
+                   f"this layout ({', '.join(keypoints.LAYOUTS)}), fitted onto the cmu "
+                   "skeleton (docs/keypoints.md)")  # fmt: skip
+    p.add_argument("--fps", type=fps_arg,
+                   help="the keypoints' frame rate (default: the model's)")  # fmt: skip
+    p.add_argument("--up", default="y", choices=["y", "z"],
+                   help="the keypoints' vertical axis (default y)")  # fmt: skip
+    p.add_argument("--trajectory", default=trajectory.DEFAULT,
+                   choices=[*trajectory.METHODS, "none"],
+                   help="how the world root is forecast (default body_frame: the observed "
+                   "velocity and yaw rate in the body's frame, decayed; model: the model's own "
+                   "root; none: no world root)")  # fmt: skip
     p.add_argument("-o", "--output", required=True, help="Rollout file to write (.npz)")
     add_threads_option(p, "forecast")
     p.set_defaults(func=_handle)
