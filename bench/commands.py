@@ -10,6 +10,7 @@ BENCHMARKS = {
     "plausibility": ("bench.plausibility", "validity and speed of the plausibility score"),
     "render": ("bench.render", "time to render a 50 s forecast video"),
     "api": ("bench.api", "latency of one 400 ms forecast through the Python API"),
+    "stream": ("bench.stream", "latency of one StreamingForecaster.push (400 ms forecast)"),
     "threads": ("bench.threads", "each workload's default thread count against the best"),
     "scale": ("bench.scale", "scoring on 1, 2 workers and Ray; training on 1 and 2 processes"),
 }

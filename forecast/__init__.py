@@ -3,7 +3,7 @@ evaluation and forecasts. ``from forecast import Forecaster`` is the embedding A
 
 from __future__ import annotations
 
-__all__ = ["Forecaster", "Rollout"]
+__all__ = ["Forecaster", "Rollout", "StreamForecast", "StreamingForecaster"]
 
 
 def __getattr__(name: str):
@@ -16,4 +16,8 @@ def __getattr__(name: str):
         from forecast.rollout import Rollout
 
         return Rollout
+    if name in ("StreamingForecaster", "StreamForecast"):
+        from forecast import streaming
+
+        return getattr(streaming, name)
     raise AttributeError(f"module 'forecast' has no attribute {name!r}")

@@ -11,6 +11,7 @@ returns forecasts in the same space, or a :class:`~forecast.rollout.Rollout`::
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -26,6 +27,9 @@ from forecast.rollout import Rollout
 from forecast.rootframe import ROOT, ball_joint_columns, from_root_frame, to_root_frame
 from forecast.shipped import checkpoint_names, checkpoint_path
 from forecast.skeleton import Skeleton
+
+if TYPE_CHECKING:
+    from forecast.bands import Bands
 
 
 def model_arrays(motion: Motion, space: str) -> np.ndarray:
@@ -71,6 +75,7 @@ class Forecaster:
         # The model sees the root relative to the last observed frame (forecast.rootframe).
         self.relative_root = bool(relative_root) and self.space == "lie"
         self.ball_joints = ball_joint_columns(skeleton)
+        self.bands: Bands | None = None  # set by load() from the run's bands.json
 
     @property
     def raw_dim(self) -> int:
@@ -86,9 +91,10 @@ class Forecaster:
         return cls(model, skeleton, None, fps=fps or skeleton.fps, method="zero_velocity")
 
     @classmethod
-    def load(cls, source: str | Path, which: str = "best") -> Forecaster:
+    def load(cls, source: str | Path, which: str = "best", *, bands: bool = True) -> Forecaster:
         """A run folder of ``hmrsim train`` (``which``: ``best`` or ``last`` weights), or the
-        name of a shipped checkpoint."""
+        name of a shipped checkpoint; ``bands``: read its error bands (:mod:`forecast.bands`)
+        when it has them."""
         run_dir = _resolve(source)
         config = read_json(run_dir / "config.json")
         try:
@@ -110,13 +116,23 @@ class Forecaster:
         if which == "best" and not weights.is_file():
             weights = run_dir / "last.pt"
         load_weights(model, weights)
-        return cls(
+        fc = cls(
             model, skeleton, normalizer, fps=skeleton.fps, method=name,
             observed=observed, source=str(run_dir),
             relative_root=root == "relative",
         )  # fmt: skip
+        if bands:
+            from forecast import bands as error_bands
+
+            fc.bands = error_bands.load(run_dir, fc, weights.stem)
+        return fc
 
     # ------------------------------------------------------------------ use
+
+    def error_bands(self, frames: int) -> dict[float, np.ndarray] | None:
+        """quantile -> ``(frames, J)`` error bound of each forecast joint (:mod:`forecast.bands`;
+        NaN past the bands' horizon), or None when the checkpoint ships none."""
+        return None if self.bands is None else self.bands.for_frames(int(frames))
 
     def forecast(
         self, observed: np.ndarray, horizon: int, *, threads: int | None = None

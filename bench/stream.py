@@ -1,0 +1,77 @@
+"""Latency of one ``StreamingForecaster.push``: batch 1, one thread, a 400 ms forecast.
+
+Each shipped checkpoint is fed its shipped recording frame by frame at the model's rate (so
+every push completes a grid frame and makes a new forecast); after a warm-up that fills the
+observed window, ``--pushes`` pushes are timed one by one. Run:
+``hmrsim bench stream [--json OUT] [--pushes N]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+
+import numpy as np
+import torch
+
+from bench.arguments import positive_int
+from forecast import shipped
+from forecast.datasets import load_path
+from forecast.rollout import write_atomic
+from forecast.streaming import StreamingForecaster
+
+RECORDINGS = {"cmu": "cmu_walking.npz", "fish": "fish_s6.npz", "mouse": "mouse_s2.npz"}
+
+
+def run(pushes: int = 1000, threads: int = 1) -> dict:
+    torch.set_num_threads(threads)
+    load = list(os.getloadavg())
+    results = {}
+    for name in shipped.checkpoint_names():
+        frames = load_path(shipped.data_path(RECORDINGS[name.split("_")[0]]))[0].free
+        stream = StreamingForecaster.load(name, seconds=0.4, threads=threads)
+        warm = stream.forecaster.observed + 20
+        n = warm + pushes
+        times = []
+        for i in range(n):
+            # Past the recording's end it plays again, later in time (a jump the window absorbs).
+            frame, t = frames[i % len(frames)], i / stream.forecaster.fps
+            started = time.perf_counter()
+            result = stream.push(frame, t)
+            if i >= warm:
+                times.append(time.perf_counter() - started)
+        ms = 1000 * np.asarray(times)
+        results[name] = {"p50_ms": float(np.percentile(ms, 50)),
+                         "p99_ms": float(np.percentile(ms, 99)),
+                         "frames": len(result.frames), "pushes": pushes}  # fmt: skip
+    return {"machine": platform.processor() or platform.machine(), "torch_threads": threads,
+            "load_average": load, "models": results}  # fmt: skip
+
+
+def format_table(result: dict) -> str:
+    load = ", ".join(f"{v:.2f}" for v in result["load_average"])
+    lines = [f"one push (400 ms forecast), batch 1, {result['torch_threads']} thread(s), "
+             f"load average before {load}", "",
+             f"{'checkpoint':<16}{'frames':>8}{'p50 ms':>10}{'p99 ms':>10}"]  # fmt: skip
+    for name, r in result["models"].items():
+        lines.append(f"{name:<16}{r['frames']:>8}{r['p50_ms']:>10.2f}{r['p99_ms']:>10.2f}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="hmrsim bench stream",
+                                     description=__doc__.splitlines()[0])  # fmt: skip
+    parser.add_argument("--pushes", type=positive_int, default=1000,
+                        help="timed pushes per checkpoint, after the warm-up (1000)")  # fmt: skip
+    parser.add_argument("--threads", type=positive_int, default=1,
+                        help="torch intra-op threads (default 1)")  # fmt: skip
+    parser.add_argument("--json", help="write the result as JSON")
+    args = parser.parse_args(argv)
+    result = run(args.pushes, args.threads)
+    print(format_table(result))
+    if args.json:
+        write_atomic(args.json, (json.dumps(result, indent=2) + "\n").encode())
+    return 0
