@@ -22,16 +22,19 @@ of other weights are refused on load. ``hmrsim bands --run DIR`` computes them f
 from __future__ import annotations
 
 import hashlib
+import json
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from forecast import datasets, kinematics
-from forecast.checkpoint import CheckpointError, read_json, write_json
+from forecast.checkpoint import DIGEST_KEY, CheckpointError, digest, read_json
 from forecast.datasets.windows import split_validation, validation_starts
 from forecast.errors import UserError
+from forecast.fileio import write_atomic
 from forecast.forecaster import Forecaster, model_arrays
 
 BANDS_FILE = "bands.json"
@@ -39,6 +42,7 @@ FORMAT = "hmrsim-error-bands"
 FORMAT_VERSION = 1
 QUANTILES = (0.5, 0.9)
 SECONDS = 3.0
+EXACT = 1e-9  # errors below this (in the data's unit) are rounding
 QUANTITY = "joint position error in the root frame (root position and orientation factored out)"
 
 
@@ -150,6 +154,8 @@ def compute(
     windows, info = validation_windows(run_dir, data_dir, seconds)
     errors = joint_errors(fc, windows, fc.observed)
     values = quantile_bands(errors, tuple(quantiles))
+    # The root and the joints fixed to it are exact in the root frame, up to rounding.
+    values[values < EXACT] = 0.0
     return {
         "format": FORMAT,
         "format_version": FORMAT_VERSION,
@@ -163,13 +169,45 @@ def compute(
         "quantile_rule": "ceil((n + 1) q)-th smallest of n validation residuals",
         "validation": info,
         "weights_sha256": weights_digest(run_dir / "best.pt"),
-        "bands": {str(q): values[i].round(6).tolist() for i, q in enumerate(quantiles)},
+        "bands": {str(q): _rounded(values[i]) for i, q in enumerate(quantiles)},
     }
 
 
+def _rounded(values: np.ndarray) -> list:
+    """Four significant digits, rounded up (a band may only widen), to keep the file small."""
+    scale = 10.0 ** (np.floor(np.log10(np.maximum(values, 1e-12))) - 3)
+    up = np.ceil(values / scale) * scale
+    return [[float(f"{v:.4g}") for v in row] for row in up]
+
+
+def coverage(fc: Forecaster, windows: np.ndarray, observed: int, q: float) -> dict:
+    """How often the ``q`` band holds the true joint, over raw ``(W, observed + H, D)`` windows:
+    the fraction of (window, frame, joint) errors at most the band, over the joints whose band is
+    not zero (the root and the joints fixed to it are exact in the root frame), and its standard
+    error with the windows as the independent units (frames and joints of one window are not)."""
+    if fc.bands is None or q not in fc.bands.quantiles:
+        raise UserError(f"{fc.source}: no {q:g} error band")
+    errors = joint_errors(fc, windows, observed)
+    band = fc.error_bands(errors.shape[1])[q]
+    moving = (band > 0).any(axis=0)
+    band, errors = band[:, moving], errors[:, :, moving]
+    known = ~np.isnan(band)
+    per_window = (errors <= band)[:, known].mean(axis=1)
+    se = per_window.std(ddof=1) / np.sqrt(len(per_window)) if len(per_window) > 1 else math.nan
+    return {"coverage": float(per_window.mean()), "se": float(se), "windows": len(per_window),
+            "cells": int(known.sum()) * len(per_window)}  # fmt: skip
+
+
 def write(run_dir: str | Path, document: dict) -> Path:
+    """``run_dir/bands.json``, atomically, with its digest (as :func:`write_json`), one line per
+    band row so that the file stays small and readable."""
     path = Path(run_dir) / BANDS_FILE
-    write_json(path, document)
+    record = {**document, DIGEST_KEY: digest(json.loads(json.dumps(document)))}
+    text = json.dumps(record, indent=2, sort_keys=True)
+    text = re.sub(
+        r"\[\s+([^\[\]{}]*?)\s+\]", lambda m: "[" + re.sub(r",\s+", ", ", m[1]) + "]", text
+    )
+    write_atomic(path, (text + "\n").encode())
     return path
 
 

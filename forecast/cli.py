@@ -15,6 +15,7 @@ COMMAND_MODULES = (
     "forecast.train",
     "forecast.evaluate",
     "forecast.predict",
+    "forecast.band_commands",
     "forecast.catalog",
 )
 

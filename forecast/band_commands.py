@@ -1,0 +1,34 @@
+"""``hmrsim bands --run DIR``: compute a run's error bands (:mod:`forecast.bands`) from its
+validation windows and write them beside its weights as ``bands.json``."""
+
+from __future__ import annotations
+
+import argparse
+
+from forecast import bands
+from forecast.cli import seconds_arg
+
+
+def _handle(args: argparse.Namespace) -> int:
+    document = bands.compute(args.run, args.data_dir, args.seconds)
+    path = bands.write(args.run, document)
+    info = document["validation"]
+    print(
+        f"wrote {path}: {', '.join(f'{float(q):.0%}' for q in document['quantiles'])} bands over "
+        f"{document['frames']} frames from {info['windows']} validation windows (held out by "
+        f"{info['by']}: {', '.join(info['held_out'])})"
+    )
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "bands",
+        help="compute a run's per-joint forecast error bands from its validation windows",
+        description=__doc__.splitlines()[0],
+    )
+    p.add_argument("--run", required=True, help="run folder (as written by hmrsim train)")
+    p.add_argument("--data-dir", help="the run's training data (default: the one it recorded)")
+    p.add_argument("--seconds", type=seconds_arg, default=bands.SECONDS,
+                   help=f"forecast length the bands cover (default {bands.SECONDS:g})")  # fmt: skip
+    p.set_defaults(func=_handle)
