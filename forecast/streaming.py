@@ -13,7 +13,10 @@ time). ``resample="linear"`` interpolates between the two received frames around
 correctly for rotations: the 3-number rotations (the root's and the ball joints') by spherical
 interpolation, ``R_a exp(s log(R_a^T R_b))``; the root's position linearly; the 1- and 2-number
 bone parameters and joint positions (the ``xyz`` model) linearly. ``resample="nearest"`` takes the
-nearer received frame. A push that completes no grid frame returns the previous forecast.
+nearer received frame. Timestamps within a thousandth of a frame of a grid time count as on it
+(so that epoch-time clocks lose no frame to rounding). A gap is bridged by interpolation however
+long it is: after an outage, :meth:`StreamingForecaster.reset`. A push that completes no grid
+frame returns the previous forecast.
 
 Missing joints. A joint whose numbers are NaN is carried from its last seen value for at most
 ``max_carry`` seconds (since it was last seen); the result's ``carried`` names each carried joint
@@ -41,17 +44,19 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from scipy.spatial.transform import Rotation
 
 from forecast import lie
 from forecast import threads as torch_threads
 from forecast.errors import UserError
 from forecast.forecaster import Forecaster
-from forecast.rootframe import ROOT, from_root_frame, unwrap_rotvecs
+from forecast.rootframe import ROOT, unwrap_rotvecs
 
 RESAMPLING = ("linear", "nearest")
 
-# Timestamps on the grid up to this much (float rounding of k / fps) count as on it.
-_ON_GRID = 1e-9
+# Timestamps within this fraction of a frame of the grid count as on it: float rounding of
+# t0 + k / fps (at epoch-time clocks, 1e9 s, a double resolves about 2e-7 s).
+_ON_GRID = 1e-3
 
 
 @dataclass(frozen=True)
@@ -184,7 +189,7 @@ class StreamingForecaster:
                 raise UserError(
                     f"{name}: the first frame has NaN for joints {names}: nothing to carry"
                 )
-            stale = [j for j in missing if t - self._seen[j] > self.max_carry + _ON_GRID]
+            stale = [j for j in missing if t - self._seen[j] > self.max_carry + _ON_GRID * self.dt]
             if stale:
                 names = ", ".join(
                     f"{self._joint_names[j]} (unseen for {t - self._seen[j]:.3f} s)" for j in stale
@@ -212,9 +217,14 @@ class StreamingForecaster:
             self._append(x)
             added = True
         else:
+            due = math.floor((t - self._t0) / self.dt + _ON_GRID) + 1 - self._grid
+            if due > self.forecaster.observed:
+                # After a long gap only the newest window's worth of grid frames can be seen.
+                self._start = self._count = 0
+                self._grid += due - self.forecaster.observed
             while True:
                 at = self._t0 + self._grid * self.dt
-                if at > t + _ON_GRID:
+                if at > t + _ON_GRID * self.dt:
                     break
                 s = (at - self._last_time) / (t - self._last_time)
                 self._append(self._between(self._last_frame, x, s))
@@ -284,7 +294,7 @@ class StreamingForecaster:
             # forecast.rootframe.to_root_frame with each frame's transform computed once.
             R, t = self._R[lo:hi], self._t[lo:hi]
             seen = x.copy()
-            seen[:, 0:3] = _unwrap_to_last(lie.so3_log(R[-1].T @ R))
+            seen[:, 0:3] = _unwrap_to_last(_so3_log(R[-1].T @ R))
             seen[:, 3:6] = np.einsum("ji,tj->ti", R[-1], t - t[-1])
             if len(self._ball):
                 joints = np.moveaxis(seen[:, self._ball], 0, 1)  # (J, T, 3)
@@ -295,10 +305,42 @@ class StreamingForecaster:
             out = fc.model(inp, self.horizon)[0].double().numpy()
         pred = fc.normalizer.denormalize(out) if fc.normalizer is not None else out
         if fc.relative_root:
-            pred = from_root_frame(pred, x[-1, ROOT], fc.ball_joints)
+            pred = self._from_root_frame(pred, x[-1, ROOT])
         last = self._t0 + (self._grid - 1) * self.dt
         times = last + self.dt * np.arange(1, self.horizon + 1)
         return StreamForecast(pred, times, len(x), self._bands)
+
+    def _from_root_frame(self, frames: np.ndarray, ref_root: np.ndarray) -> np.ndarray:
+        """:func:`~forecast.rootframe.from_root_frame` for one forecast, about twice as fast:
+        the rotations' logarithm skips SciPy's re-orthonormalisation (these are exact rotations)
+        and the ball joints' angles are brought into [0, pi] without rotation matrices."""
+        E = lie.se3_exp(ref_root)
+        R_ref, t_ref = E[:3, :3], E[:3, 3]
+        R = R_ref @ lie.so3_exp(frames[:, 0:3])
+        t = t_ref + frames[:, 3:6] @ R_ref.T
+        omega = _so3_log(R)
+        out = frames.copy()
+        out[:, 0:3] = omega
+        out[:, 3:6] = np.einsum("tij,tj->ti", lie.so3_left_jacobian_inverse(omega), t)
+        if len(self._ball):
+            out[:, self._ball] = _principal(out[:, self._ball])
+        return out
+
+
+def _so3_log(R: np.ndarray) -> np.ndarray:
+    """:func:`forecast.lie.so3_log` of matrices known to be rotations."""
+    flat = R.reshape(-1, 3, 3)
+    return Rotation.from_matrix(flat, assume_valid=True).as_rotvec().reshape(*R.shape[:-2], 3)
+
+
+def _principal(omega: np.ndarray) -> np.ndarray:
+    """The rotation vectors of the same rotations with angles in [0, pi] (``(..., 3)``), as
+    ``so3_log(so3_exp(omega))`` gives them: the angle taken modulo 2 pi, the axis flipped when
+    that is above pi."""
+    theta = np.linalg.norm(omega, axis=-1, keepdims=True)
+    wrapped = np.mod(theta, 2 * np.pi)
+    angle = np.where(wrapped > np.pi, wrapped - 2 * np.pi, wrapped)  # signed, in (-pi, pi]
+    return np.where(theta > 1e-12, omega * (angle / np.maximum(theta, 1e-12)), omega)
 
 
 def _slerp(Ra: np.ndarray, Rb: np.ndarray, s: float) -> np.ndarray:

@@ -17,12 +17,21 @@ def python_blocks() -> list[str]:
 def test_python_api_example_runs_verbatim(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     monkeypatch.delenv("HMRSIM_DATA", raising=False)
-    (code,) = python_blocks()
+    code = python_blocks()[0]
     assert len(code.strip().splitlines()) <= 12
     exec(compile(code, "README.md", "exec"), {})
     assert re.search(r"naturalness \d+/100", capsys.readouterr().out)
     frames, _ = imageio_ffmpeg.count_frames_and_secs(str(tmp_path / "mouse.mp4"))
     assert frames == 50 + 250  # observed part, then 10 s at 25 fps
+
+
+def test_streaming_example_runs_verbatim(capsys):
+    (code,) = [b for b in python_blocks() if "StreamingForecaster" in b]
+    assert len(code.strip().splitlines()) <= 12
+    exec(compile(code, "README.md", "exec"), {})
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 60  # Res-GRU forecasts from the first frame on (HMR from the second)
+    assert re.fullmatch(r"to \d+\.\d\d s: 10 frames, band \d+\.\d", lines[-1])
 
 
 def test_every_documented_subcommand_exists():

@@ -103,6 +103,28 @@ def test_on_grid_timestamps_keep_the_frames():
     assert result.frames.shape == (24, fc.raw_dim)
 
 
+def test_epoch_clock_timestamps_lose_no_frame():
+    fc = Forecaster.load("mouse_res_gru")
+    frames = recording("mouse").free[:60]
+    stream = StreamingForecaster(fc)
+    start = 1.7e9  # seconds since 1970: k / fps is rounded to about 2e-7 s there
+    for i, frame in enumerate(frames):
+        result = stream.push(frame, start + i / fc.fps)
+        assert result.observed == min(i + 1, fc.observed)  # each push completes its own frame
+    np.testing.assert_array_equal(stream.window, frames[-fc.observed :])
+
+
+def test_a_long_gap_is_bridged_by_the_newest_window():
+    fc = Forecaster.load("mouse_res_gru")
+    frames = recording("mouse").free
+    stream = StreamingForecaster(fc)
+    stream.push(frames[0], 0.0)
+    result = stream.push(frames[1], 3600.0)  # an hour later: 90,000 grid frames, 50 kept
+    assert result.observed == fc.observed
+    np.testing.assert_allclose(result.times[0], 3600.0 + 1 / fc.fps)
+    np.testing.assert_array_equal(stream.window[-1], frames[1])
+
+
 def test_jittered_timestamps_resample_close_to_the_recording():
     fc = Forecaster.load("cmu_hmr")
     frames = recording("cmu").free[:80]
