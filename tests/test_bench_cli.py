@@ -13,6 +13,7 @@ from sim.cli import main
         (["speed", "--threads", "0"], "--threads: must be at least 1"),
         (["speed", "--threads", "two"], "'two' is not an integer"),
         (["api", "--repeats", "0"], "--repeats: must be at least 1"),
+        (["stream", "--pushes", "0"], "--pushes: must be at least 1"),
         (["render", "--cores", "-1"], "--cores: must be at least 1"),
         (["render", "--size", "0x240"], "expected WIDTHxHEIGHT"),
         (["plausibility", "--windows", "0"], "--windows: must be at least 1"),
