@@ -2,7 +2,9 @@
 
 Each shipped checkpoint is fed its shipped recording frame by frame at the model's rate (so
 every push completes a grid frame and makes a new forecast); after a warm-up that fills the
-observed window, ``--pushes`` pushes are timed one by one. Run:
+observed window, ``--pushes`` pushes are timed one by one. After every tenth, the batch path
+(``Forecaster.forecast`` on the same window, what each push would cost without a stream) is
+timed too, in alternation so that both see the same machine load. Run:
 ``hmrsim bench stream [--json OUT] [--pushes N]``.
 """
 
@@ -35,7 +37,7 @@ def run(pushes: int = 1000, threads: int = 1) -> dict:
         stream = StreamingForecaster.load(name, seconds=0.4, threads=threads)
         warm = stream.forecaster.observed + 20
         n = warm + pushes
-        times = []
+        times, batch = [], []
         for i in range(n):
             # Past the recording's end it plays again, later in time (a jump the window absorbs).
             frame, t = frames[i % len(frames)], i / stream.forecaster.fps
@@ -43,10 +45,16 @@ def run(pushes: int = 1000, threads: int = 1) -> dict:
             result = stream.push(frame, t)
             if i >= warm:
                 times.append(time.perf_counter() - started)
+                if i % 10 == 0:
+                    window = stream.window
+                    started = time.perf_counter()
+                    stream.forecaster.forecast(window, stream.horizon, threads=threads)
+                    batch.append(time.perf_counter() - started)
         ms = 1000 * np.asarray(times)
         results[name] = {"p50_ms": float(np.percentile(ms, 50)),
                          "p99_ms": float(np.percentile(ms, 99)),
-                         "frames": len(result.frames), "pushes": pushes}  # fmt: skip
+                         "frames": len(result.frames), "pushes": pushes,
+                         "batch_p50_ms": float(1000 * np.median(batch))}  # fmt: skip
     return {"machine": platform.processor() or platform.machine(), "torch_threads": threads,
             "load_average": load, "models": results}  # fmt: skip
 
@@ -55,9 +63,12 @@ def format_table(result: dict) -> str:
     load = ", ".join(f"{v:.2f}" for v in result["load_average"])
     lines = [f"one push (400 ms forecast), batch 1, {result['torch_threads']} thread(s), "
              f"load average before {load}", "",
-             f"{'checkpoint':<16}{'frames':>8}{'p50 ms':>10}{'p99 ms':>10}"]  # fmt: skip
+             f"{'checkpoint':<16}{'frames':>8}{'p50 ms':>10}{'p99 ms':>10}"
+             f"{'batch p50 ms':>14}"]  # fmt: skip
     for name, r in result["models"].items():
-        lines.append(f"{name:<16}{r['frames']:>8}{r['p50_ms']:>10.2f}{r['p99_ms']:>10.2f}")
+        lines.append(f"{name:<16}{r['frames']:>8}{r['p50_ms']:>10.2f}{r['p99_ms']:>10.2f}"
+                     f"{r['batch_p50_ms']:>14.2f}")  # fmt: skip
+    lines.append("batch: Forecaster.forecast on the same window, timed after every tenth push")
     return "\n".join(lines)
 
 
