@@ -357,10 +357,10 @@ def _unwrap_to_last(omega: np.ndarray) -> np.ndarray:
     are each frame's own), so it runs on those; and when every ``k`` is 0, which is almost
     always, not at all."""
     theta = np.linalg.norm(omega, axis=-1)
-    if np.any(theta[..., :-1] <= 1e-9):
-        return unwrap_rotvecs(omega, -1)  # the loop's zero-angle fallback axis is chained
-    axis = omega / np.maximum(theta, 1e-9)[..., None]
-    axis[..., -1, :] = omega[..., -1, :] / np.maximum(theta[..., -1:], 1e-9)
+    # A zero rotation (a root that did not turn since the newest frame) takes its neighbour's
+    # axis in the loop, with an angle within 1e-9 of 0 unless that neighbour's is beyond pi.
+    tiny = theta <= 1e-9
+    axis = np.where(tiny[..., None], 0.0, omega / np.maximum(theta, 1e-9)[..., None])
     dots = (axis[..., :-1, :] * axis[..., 1:, :]).sum(-1)
     two_pi = 2 * np.pi
     angle = theta.copy()
@@ -369,6 +369,8 @@ def _unwrap_to_last(omega: np.ndarray) -> np.ndarray:
         for t in range(theta.shape[-1] - 2, -1, -1):
             k_t = np.round((dots[..., t] * angle[..., t + 1] - theta[..., t]) / two_pi)
             angle[..., t] = theta[..., t] + two_pi * k_t
+    if tiny[..., :-1].any() and np.any(np.abs(angle) >= np.pi):
+        return unwrap_rotvecs(omega, -1)
     out = axis * angle[..., None]
     out[..., -1, :] = omega[..., -1, :]
     return out

@@ -254,4 +254,6 @@ def test_fast_unwrap_equals_the_loop():
     rng = np.random.default_rng(0)
     for _ in range(50):
         walk = lie.so3_log(lie.so3_exp(np.cumsum(rng.normal(size=(4, 50, 3)) * 0.4, axis=1)))
-        np.testing.assert_allclose(_unwrap_to_last(walk), unwrap_rotvecs(walk, -1), atol=1e-12)
+        walk[:, rng.integers(0, 50, 5)] = 0.0  # frames that did not turn
+        walk[0, -1] = 0.0  # as the root of the newest frame
+        np.testing.assert_allclose(_unwrap_to_last(walk), unwrap_rotvecs(walk, -1), atol=1e-9)
