@@ -63,6 +63,7 @@ _ON_GRID = 1e-3
 class StreamForecast:
     """One forecast of a stream.
 
+    Its arrays are read-only (a push that completes no grid frame returns the same result).
     ``frames``: ``(H, D)`` raw frames in the model's space, float64; ``times``: ``(H,)`` their
     timestamps, on the caller's clock; ``observed``: grid frames the forecast was made from;
     ``bands``: quantile -> ``(H, J)`` joint-position error bound (:mod:`forecast.bands`; NaN past
@@ -120,6 +121,8 @@ class StreamingForecaster:
             linear[self._ball.reshape(-1)] = False
         self._linear = np.flatnonzero(linear)
         self._bands = fc.error_bands(frames)
+        for band in (self._bands or {}).values():
+            band.flags.writeable = False  # one array for every result
         self.reset()
 
     @classmethod
@@ -308,6 +311,7 @@ class StreamingForecaster:
             pred = self._from_root_frame(pred, x[-1, ROOT])
         last = self._t0 + (self._grid - 1) * self.dt
         times = last + self.dt * np.arange(1, self.horizon + 1)
+        pred.flags.writeable = times.flags.writeable = False  # returned again until a new frame
         return StreamForecast(pred, times, len(x), self._bands)
 
     def _from_root_frame(self, frames: np.ndarray, ref_root: np.ndarray) -> np.ndarray:

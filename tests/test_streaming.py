@@ -242,6 +242,14 @@ def test_pushes_faster_than_the_rate_reuse_the_forecast():
     assert again is result
 
 
+def test_results_are_read_only():
+    stream = StreamingForecaster.load("mouse_res_gru")
+    result = stream.push(np.zeros(12), 0.0)
+    for array in (result.frames, result.times, result.bands[0.9]):
+        with pytest.raises(ValueError, match="read-only"):
+            array[0] = 1.0
+
+
 def test_reset_starts_a_new_stream():
     stream = StreamingForecaster.load("mouse_res_gru")
     stream.push(np.zeros(12), 5.0)
