@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from forecast import trajectory
 from forecast.cli import positive_int, seconds_arg
 from forecast.errors import UserError
 from forecast.train import parse_sets
@@ -21,7 +22,7 @@ def _long_term(args: argparse.Namespace) -> int:
         runs[name] = source
     actions = tuple(a for a in (args.action or "").split(",") if a)
     setup = longterm.Setup(args.dataset, args.data_dir, actions, args.seconds, args.iterations,
-                           parse_sets(args.set or []))  # fmt: skip
+                           parse_sets(args.set or []), args.trajectory)  # fmt: skip
     models = args.models or list(longterm.MODELS)
     result = longterm.run(setup, Path(args.out), models, runs, project=args.project or (),
                           workers=args.workers,
@@ -77,6 +78,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="another train setting for every run (e.g. input_noise=0.1)")  # fmt: skip
     p.add_argument("--seconds", type=seconds_arg, default=50.0,
                    help="length of each rollout (default 50)")  # fmt: skip
+    p.add_argument("--trajectory", choices=trajectory.METHODS, default=None,
+                   help="forecast a world root this way and score the ground terms too "
+                   "(default: none, poses only, as the paper compares them)")  # fmt: skip
     p.add_argument("--workers", type=positive_int, default=None,
                    help="scoring processes (default: one per core)")  # fmt: skip
     p.add_argument("--no-video", action="store_true", help="skip the side-by-side video")

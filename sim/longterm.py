@@ -62,6 +62,9 @@ class Setup:
     seconds: float = 50.0
     iterations: int = 1500
     extra: dict = field(default_factory=dict)  # more train settings for every run
+    # The world root of the rollouts (forecast.trajectory.METHODS); None: poses only, as the
+    # paper compares them (it does not model global translation), so no ground terms.
+    trajectory: str | None = None
 
     def __post_init__(self) -> None:
         if self.dataset not in ("cmu", "mouse", "fish"):
@@ -132,7 +135,9 @@ def make_rollouts(
         observed = w.observed_frames("free" if fc.space == "lie" else "positions")
         if fc.space != "lie":
             observed = observed.reshape(len(observed), -1)
-        fc.predict(observed, seconds=setup.seconds, project=project).save(path)
+        fc.predict(observed, seconds=setup.seconds, project=project, root=setup.trajectory).save(
+            path
+        )
     return paths
 
 
@@ -360,6 +365,7 @@ def run(
         "dataset": setup.dataset,
         "actions": list(setup.actions),
         "seconds": setup.seconds,
+        "trajectory": setup.trajectory,
         "windows": len(ws.windows),
         "train_window": TRAIN_WINDOW,
         "runs": {m: str(s) for m, s in sources.items()},
