@@ -18,8 +18,8 @@ import torch
 from bench.arguments import positive_int
 from forecast import shipped
 from forecast.datasets import load_path
+from forecast.fileio import write_atomic
 from forecast.forecaster import Forecaster
-from forecast.rollout import write_atomic
 
 RECORDINGS = {"cmu": "cmu_walking.npz", "fish": "fish_s6.npz", "mouse": "mouse_s2.npz"}
 

@@ -42,9 +42,10 @@ from bench import sources as real_sources
 from bench.arguments import positive_int
 from forecast import skeleton as skeletons
 from forecast.errors import UserError
+from forecast.fileio import write_atomic
 from forecast.lie import minimal_rotation
 from forecast.motion import Motion
-from forecast.rollout import Rollout, write_atomic
+from forecast.rollout import Rollout
 from forecast.skeleton import Skeleton
 from sim import mjcf, poses
 from sim import plausibility as pl

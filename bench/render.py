@@ -200,7 +200,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     result = run(args.frames, args.size, args.bodies, args.cores, args.repeats)
     print(format_table(result))
     if args.json:
-        from forecast.rollout import write_atomic
+        from forecast.fileio import write_atomic
 
         write_atomic(args.json, (json.dumps(result, indent=2) + "\n").encode())
         print(f"wrote {args.json}")

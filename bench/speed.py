@@ -567,7 +567,7 @@ def run_cli(args: argparse.Namespace) -> int:
     result = run(quick=args.quick, models=models, threads=args.threads, progress=True)
     print(format_table(result))
     if args.json:
-        from forecast.rollout import write_atomic  # here: it imports torch, the parent needs none
+        from forecast.fileio import write_atomic
 
         write_atomic(args.json, (json.dumps(result, indent=2) + "\n").encode())
         print(f"wrote {args.json}")

@@ -37,8 +37,8 @@ from bench.arguments import positive_int
 from forecast import shipped
 from forecast import threads as torch_threads
 from forecast.datasets import load_path
+from forecast.fileio import write_atomic
 from forecast.forecaster import Forecaster
-from forecast.rollout import write_atomic
 
 TOLERANCE = 1.2
 

@@ -8,7 +8,8 @@ import json
 from dataclasses import asdict, dataclass
 
 from forecast import models
-from forecast.checkpoint import load_tensors, read_json
+from forecast.checkpoint import load_tensors
+from forecast.fileio import read_json
 from forecast.shipped import checkpoint_names, checkpoint_path
 
 

@@ -22,9 +22,7 @@ second ``hmrsim train`` into the same folder is refused instead of interleaving 
 from __future__ import annotations
 
 import fcntl
-import hashlib
 import io
-import json
 import os
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
@@ -32,14 +30,9 @@ from typing import Any
 
 import torch
 
-from forecast.errors import UserError
-from forecast.fileio import write_atomic
-
-DIGEST_KEY = "sha256"
-
-
-class CheckpointError(UserError):
-    """A run folder is missing, incomplete, corrupt, or does not match the model."""
+from forecast import fileio
+from forecast.errors import CheckpointError
+from forecast.fileio import DIGEST_KEY, check_digest, digest
 
 
 def code_version() -> str:
@@ -49,65 +42,19 @@ def code_version() -> str:
         return "unknown"
 
 
-def _update(h: Any, value: Any) -> None:
-    """Feed ``value`` (nested dicts, lists, tensors, numbers, strings) into ``h`` canonically."""
-    if isinstance(value, torch.Tensor):
-        t = value.detach().cpu().contiguous()
-        h.update(f"T{t.dtype}{tuple(t.shape)}".encode())
-        h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes() if t.numel() else b"")
-    elif isinstance(value, dict):
-        h.update(f"D{len(value)}".encode())
-        for key in sorted(value, key=str):
-            h.update(f"K{key!r}".encode())
-            _update(h, value[key])
-    elif isinstance(value, list | tuple):
-        h.update(f"L{len(value)}".encode())
-        for item in value:
-            _update(h, item)
-    else:
-        h.update(f"V{value!r}".encode())
-
-
-def digest(data: dict) -> str:
-    """SHA-256 of ``data`` without its own digest entry."""
-    h = hashlib.sha256()
-    _update(h, {k: v for k, v in data.items() if k != DIGEST_KEY})
-    return h.hexdigest()
-
-
-def _check_digest(path: Path, data: dict) -> None:
-    recorded = data.get(DIGEST_KEY)
-    if recorded is not None and recorded != digest(data):
-        raise CheckpointError(
-            f"{path}: content does not match the digest recorded when it was written (the file "
-            "is damaged; restore it from a copy)"
-        )
-
-
-def write_json(path: Path, data: dict) -> None:
-    """A run folder's JSON document, with its digest."""
-    record = {**data, DIGEST_KEY: digest(json.loads(json.dumps(data)))}
-    write_atomic(path, (json.dumps(record, indent=2, sort_keys=True) + "\n").encode())
-
-
-def read_json(path: Path) -> Any:
-    if not path.is_file():
-        raise CheckpointError(f"{path}: missing (is {path.parent} a run folder of 'hmrsim train'?)")
-    try:
-        data = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
-        reason = "nested too deeply" if isinstance(exc, RecursionError) else str(exc)
-        raise CheckpointError(f"{path}: corrupt JSON ({reason})") from None
-    if isinstance(data, dict):
-        _check_digest(path, data)
-        data.pop(DIGEST_KEY, None)
-    return data
+def _tensor_bytes(value: Any) -> bytes | None:
+    """A tensor's part of a checkpoint's digest: its type, shape and bytes."""
+    if not isinstance(value, torch.Tensor):
+        return None
+    t = value.detach().cpu().contiguous()
+    data = t.reshape(-1).view(torch.uint8).numpy().tobytes() if t.numel() else b""
+    return f"T{t.dtype}{tuple(t.shape)}".encode() + data
 
 
 def save_tensors(path: Path, data: dict) -> None:
     buffer = io.BytesIO()
-    torch.save({**data, DIGEST_KEY: digest(data)}, buffer)
-    write_atomic(path, buffer.getvalue())
+    torch.save({**data, DIGEST_KEY: digest(data, _tensor_bytes)}, buffer)
+    fileio.write_atomic(path, buffer.getvalue())
 
 
 def load_tensors(path: Path) -> dict:
@@ -122,7 +69,7 @@ def load_tensors(path: Path) -> dict:
         raise CheckpointError(f"{path}: corrupt or unreadable checkpoint ({reason})") from None
     if not isinstance(data, dict) or "model" not in data:
         raise CheckpointError(f"{path}: not an hmrsim checkpoint (no model weights)")
-    _check_digest(path, data)
+    check_digest(path, data, _tensor_bytes)
     data.pop(DIGEST_KEY, None)
     return data
 

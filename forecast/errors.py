@@ -10,3 +10,7 @@ class UserError(ValueError):
 
 class DataError(UserError):
     """A data file is malformed, or too short for what was asked of it."""
+
+
+class CheckpointError(UserError):
+    """A run folder is missing, incomplete, corrupt, or does not match the model."""

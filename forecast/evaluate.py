@@ -30,8 +30,8 @@ from forecast import threads as torch_threads
 from forecast.cli import add_threads_option
 from forecast.datasets.base import WindowSet
 from forecast.errors import UserError
+from forecast.fileio import write_atomic
 from forecast.forecaster import Forecaster
-from forecast.rollout import write_atomic
 from forecast.skeleton import Skeleton
 
 METRICS = ("mae", "mje")

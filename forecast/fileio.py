@@ -1,6 +1,7 @@
-"""Reading and writing files safely: atomic writes, and ``.npz`` archives read with every field
-checked, so that a damaged or malformed file is one :class:`~forecast.errors.DataError` naming
-the file and the field, never a traceback or a silent wrong value.
+"""Reading and writing files safely: atomic writes, JSON documents (optionally with a digest of
+their content, checked on reading), and ``.npz`` archives read with every field checked, so that
+a damaged or malformed file is one :class:`~forecast.errors.DataError` naming the file and the
+field, never a traceback or a silent wrong value.
 
 An ``.npz`` is a zip archive of ``.npy`` arrays; :func:`read_npz` refuses archives that are not
 zip files, that fail their CRC (bit rot, truncation), that hold pickled objects, or that would
@@ -9,15 +10,19 @@ unpack to more than :data:`MAX_NPZ_BYTES`.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 import tempfile
 import zipfile
 import zlib
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from forecast.errors import DataError
+from forecast.errors import CheckpointError, DataError
 
 MAX_NPZ_BYTES = 8 << 30
 """The most an archive may unpack to (8 GiB): beyond it a file is refused before it is read."""
@@ -47,6 +52,70 @@ def write_atomic(path: str | Path, data: bytes) -> Path:
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+DIGEST_KEY = "sha256"
+"""The key under which a document records the digest of the rest of its content."""
+
+
+def digest(data: dict, leaf: Callable[[Any], bytes | None] | None = None) -> str:
+    """SHA-256 of ``data`` (nested dicts, lists, numbers, strings) without its own digest entry;
+    ``leaf`` may give the bytes of values the canonical form does not know (tensors)."""
+    h = hashlib.sha256()
+    _update(h, {k: v for k, v in data.items() if k != DIGEST_KEY}, leaf)
+    return h.hexdigest()
+
+
+def _update(h: Any, value: Any, leaf: Callable[[Any], bytes | None] | None) -> None:
+    special = leaf(value) if leaf is not None else None
+    if special is not None:
+        h.update(special)
+    elif isinstance(value, dict):
+        h.update(f"D{len(value)}".encode())
+        for key in sorted(value, key=str):
+            h.update(f"K{key!r}".encode())
+            _update(h, value[key], leaf)
+    elif isinstance(value, list | tuple):
+        h.update(f"L{len(value)}".encode())
+        for item in value:
+            _update(h, item, leaf)
+    else:
+        h.update(f"V{value!r}".encode())
+
+
+def check_digest(path: Path, data: dict, leaf: Callable[[Any], bytes | None] | None = None) -> None:
+    """A recorded digest must match ``data``; documents written without one pass unchecked."""
+    recorded = data.get(DIGEST_KEY)
+    if recorded is not None and recorded != digest(data, leaf):
+        raise CheckpointError(
+            f"{path}: content does not match the digest recorded when it was written (the file "
+            "is damaged; restore it from a copy)"
+        )
+
+
+def write_json(path: str | Path, data: Any, *, with_digest: bool = False) -> Path:
+    """``data`` as indented JSON, atomically. ``with_digest``: keys sorted and the content's
+    digest recorded under :data:`DIGEST_KEY` (a run folder's documents), checked by
+    :func:`read_json`."""
+    if not with_digest:
+        return write_atomic(path, (json.dumps(data, indent=2) + "\n").encode())
+    record = {**data, DIGEST_KEY: digest(json.loads(json.dumps(data)))}
+    return write_atomic(path, (json.dumps(record, indent=2, sort_keys=True) + "\n").encode())
+
+
+def read_json(path: Path) -> Any:
+    """A run folder's JSON document, its digest checked and removed."""
+    if not path.is_file():
+        raise CheckpointError(f"{path}: missing (is {path.parent} a run folder of 'hmrsim train'?)")
+    try:
+        data = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
+        reason = "nested too deeply" if isinstance(exc, RecursionError) else str(exc)
+        raise CheckpointError(f"{path}: corrupt JSON ({reason})") from None
+    if isinstance(data, dict):
+        check_digest(path, data)
+        data.pop(DIGEST_KEY, None)
+    return data
 
 
 def temporary_beside(path: Path, suffix: str) -> tuple[int, str]:

@@ -18,9 +18,10 @@ import torch
 from forecast import models
 from forecast import skeleton as skeletons
 from forecast import threads as torch_threads
-from forecast.checkpoint import CheckpointError, load_weights, read_json
+from forecast.checkpoint import load_weights
 from forecast.datasets.windows import Normalizer
-from forecast.errors import UserError
+from forecast.errors import CheckpointError, UserError
+from forecast.fileio import read_json
 from forecast.motion import Motion
 from forecast.rollout import Rollout
 from forecast.rootframe import ROOT, ball_joint_columns, from_root_frame, to_root_frame

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from matplotlib.figure import Figure
 
-from forecast.rollout import write_atomic
+from forecast.fileio import write_atomic
 
 
 def plot_errors(reports: list[dict], path: Path) -> Path:

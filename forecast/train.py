@@ -39,15 +39,7 @@ from tqdm import tqdm
 
 from forecast import datasets, distributed, models
 from forecast import threads as torch_threads
-from forecast.checkpoint import (
-    CheckpointError,
-    RunLock,
-    code_version,
-    load_tensors,
-    read_json,
-    save_tensors,
-    write_json,
-)
+from forecast.checkpoint import CheckpointError, RunLock, code_version, load_tensors, save_tensors
 from forecast.cli import positive_int
 from forecast.datasets.windows import (
     SAMPLERS,
@@ -58,7 +50,7 @@ from forecast.datasets.windows import (
     validation_starts,
 )
 from forecast.errors import UserError
-from forecast.fileio import write_atomic
+from forecast.fileio import read_json, write_atomic, write_json
 from forecast.forecaster import model_arrays
 from forecast.losses import LOSSES, MotionLoss, bone_weights, free_joint_index
 from forecast.motion import Motion
@@ -344,7 +336,7 @@ class Trainer:
         """``last.pt``: weights, optimiser, scheduler, random state and the loop's state
         (iteration, sampler, best so far) in one file, so one rename replaces all of it."""
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        write_json(self.run_dir / "config.json", self._config_record())
+        write_json(self.run_dir / "config.json", self._config_record(), with_digest=True)
         state = {"iteration": self.iteration, "sampler": self.sampler.state_dict(),
                  "best": self.best}  # fmt: skip
         save_tensors(
@@ -427,7 +419,7 @@ class Trainer:
         if main:
             self.run_dir.mkdir(parents=True, exist_ok=True)
             # Written first, so best.pt is usable as soon as it exists.
-            write_json(self.run_dir / "config.json", self._config_record())
+            write_json(self.run_dir / "config.json", self._config_record(), with_digest=True)
         log_path = self.run_dir / "log.jsonl"
         if main:  # drop what a killed run logged past its checkpoint (all of it, if it had none)
             _keep_log_until(log_path, self.iteration if self.iteration else -1)
@@ -453,7 +445,7 @@ class Trainer:
                     if val < self.best["val_loss"]:
                         self.best = {"iteration": self.iteration, "val_loss": val, "val_se": se}
                         save_tensors(self.run_dir / "best.pt", {"model": self.model.state_dict()})
-                        write_json(self.run_dir / "best.json", self.best)
+                        write_json(self.run_dir / "best.json", self.best, with_digest=True)
                     record = {
                         "iteration": self.iteration,
                         "loss": float(np.mean(recent)),

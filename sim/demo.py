@@ -10,7 +10,6 @@ ground truth and the forecasts, with their scores) and plot the score timelines;
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -21,8 +20,8 @@ from forecast import kinematics, metrics, shipped
 from forecast.cli import MAX_SECONDS, add_threads_option, seconds_arg, seconds_or_zero_arg
 from forecast.datasets import load_path
 from forecast.errors import UserError
+from forecast.fileio import write_atomic, write_json
 from forecast.forecaster import Forecaster
-from forecast.rollout import write_atomic
 from sim import plausibility
 from sim.plots import plot_timeline
 from sim.report import PLAUSIBLE_SCORE
@@ -181,7 +180,7 @@ def run(
             sp, out, seconds, video_seconds, size, progress, threads
         )
     report["elapsed_seconds"] = time.perf_counter() - started
-    write_atomic(out / "report.json", (json.dumps(report, indent=2) + "\n").encode())
+    write_json(out / "report.json", report)
     write_atomic(out / "summary.md", summary_markdown(report).encode())
     return report
 

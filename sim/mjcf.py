@@ -72,8 +72,8 @@ from forecast import kinematics
 from forecast import lie as lie_maps
 from forecast import skeleton as skeletons
 from forecast.errors import UserError
+from forecast.fileio import write_atomic
 from forecast.motion import Motion
-from forecast.rollout import write_atomic
 from forecast.skeleton import Skeleton
 from sim import poses
 from sim import reference as references

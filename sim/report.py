@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from forecast.rollout import write_atomic
+from forecast.fileio import write_atomic
 
 PLAUSIBLE_SCORE = 50.0
 """A second of forecast is plausible while its own score (the timeline's) is at least this."""

@@ -83,7 +83,7 @@ def test_run_rejects_unknown_models_and_bad_threads():
 
 def test_json_is_written_atomically(tmp_path):
     out = tmp_path / "sub" / "result.json"
-    from forecast.rollout import write_atomic  # what --json writes through
+    from forecast.fileio import write_atomic  # what --json writes through
 
     write_atomic(out, json.dumps({"a": 1}).encode())
     assert json.loads(out.read_text()) == {"a": 1}

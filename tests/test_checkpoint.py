@@ -10,14 +10,9 @@ from pathlib import Path
 import pytest
 import torch
 
-from forecast.checkpoint import (
-    CheckpointError,
-    RunLock,
-    load_tensors,
-    read_json,
-    save_tensors,
-    write_json,
-)
+from forecast.checkpoint import RunLock, load_tensors, save_tensors
+from forecast.errors import CheckpointError
+from forecast.fileio import read_json, write_json
 
 
 def _weights() -> dict:
@@ -62,7 +57,7 @@ def test_damaged_weights_are_an_error_never_other_values(tmp_path: Path) -> None
 
 def test_json_digest(tmp_path: Path) -> None:
     path = tmp_path / "c.json"
-    write_json(path, {"hidden": 128, "lr": 0.001, "names": ["a", "b"]})
+    write_json(path, {"hidden": 128, "lr": 0.001, "names": ["a", "b"]}, with_digest=True)
     assert read_json(path) == {"hidden": 128, "lr": 0.001, "names": ["a", "b"]}
     path.write_text(path.read_text().replace("128", "129"))
     with pytest.raises(CheckpointError, match="does not match the digest"):

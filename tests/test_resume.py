@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from forecast import checkpoint
+from forecast import checkpoint, fileio
 from forecast.checkpoint import CheckpointError, load_tensors, save_tensors
 from forecast.train import train
 
@@ -34,14 +34,14 @@ def _same(a: dict, b: dict) -> bool:
 
 
 def test_a_kill_at_any_write_resumes_exactly(tmp_path: Path, monkeypatch) -> None:
-    real = checkpoint.write_atomic
+    real = fileio.write_atomic
     writes: list[str] = []
 
     def counting(path, data):
         writes.append(Path(path).name)
         return real(path, data)
 
-    monkeypatch.setattr(checkpoint, "write_atomic", counting)
+    monkeypatch.setattr(fileio, "write_atomic", counting)
     train(SETTINGS, tmp_path / "straight", progress=False)
     expected = _weights(tmp_path / "straight")
     assert len(writes) >= 8 and {"config.json", "best.pt", "best.json", "last.pt"} <= set(writes)
@@ -56,10 +56,10 @@ def test_a_kill_at_any_write_resumes_exactly(tmp_path: Path, monkeypatch) -> Non
             count[0] += 1
             return real(path, data)
 
-        monkeypatch.setattr(checkpoint, "write_atomic", dying)
+        monkeypatch.setattr(fileio, "write_atomic", dying)
         with pytest.raises(Killed):
             train(SETTINGS, run, progress=False)
-        monkeypatch.setattr(checkpoint, "write_atomic", real)
+        monkeypatch.setattr(fileio, "write_atomic", real)
         # As a user would: resume what there is, or start again when no checkpoint was made.
         train(SETTINGS, run, resume=(run / "last.pt").exists(), progress=False)
         assert _same(_weights(run), expected), f"killed before write {k} ({writes[k]})"

@@ -7,7 +7,8 @@ import pytest
 import torch
 
 from forecast import rollout as rollout_io
-from forecast.checkpoint import CheckpointError, write_json
+from forecast.errors import CheckpointError
+from forecast.fileio import write_json
 from forecast.forecaster import Forecaster
 from forecast.train import train
 from sim.cli import main
@@ -82,7 +83,8 @@ def test_corrupt_and_mismatched_checkpoints_are_clear_errors(tmp_path):
     with pytest.raises(CheckpointError, match="does not match the digest"):
         Forecaster.load(run)
     config.pop("sha256")
-    write_json(run / "config.json", config)  # a consistent file for another model size
+    # a consistent file for another model size
+    write_json(run / "config.json", config, with_digest=True)
     with pytest.raises(CheckpointError, match="do not fit the model"):
         Forecaster.load(run)
     (run / "config.json").write_text("{")

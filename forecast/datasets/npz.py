@@ -37,8 +37,9 @@ import numpy as np
 from forecast import fileio
 from forecast import skeleton as skeletons
 from forecast.errors import DataError, UserError
+from forecast.fileio import write_atomic
 from forecast.motion import Motion
-from forecast.rollout import resolve_skeleton, write_atomic
+from forecast.rollout import resolve_skeleton
 from forecast.skeleton import Skeleton
 
 FORMAT_VERSION = 1

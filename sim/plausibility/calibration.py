@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from forecast.errors import UserError
+from forecast.fileio import write_atomic
 from forecast.motion import Motion
-from forecast.rollout import write_atomic
 from forecast.skeleton import Skeleton
 from sim import drive
 from sim import reference as references
