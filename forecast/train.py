@@ -56,8 +56,6 @@ from forecast.losses import LOSSES, MotionLoss, bone_weights, free_joint_index
 from forecast.motion import Motion
 from forecast.rootframe import ball_joint_columns, to_root_frame
 
-# Hidden sizes of the paper for HMR, per species.
-HMR_HIDDEN = {"fish": 800, "mouse": 100}
 ROOT_FRAMES = ("relative", "absolute")
 # Training windows on which zero-velocity's reference loss is measured (seeded, fixed).
 REFERENCE_WINDOWS = 1024
@@ -214,8 +212,10 @@ class Trainer:
             )
         if not model_cls.trainable:
             raise UserError(f"model {config.model!r} has no parameters to train")
-        if config.model == "hmr" and "hidden" not in model_settings:
-            model_settings = {**model_settings, "hidden": HMR_HIDDEN.get(self.skeleton.name, 300)}
+        model_settings = {
+            **models.skeleton_defaults(config.model, self.skeleton.name),
+            **model_settings,
+        }
         self.space = model_cls.space
         self.relative_root = self.space == "lie" and config.root == "relative"
         self.ball_joints = ball_joint_columns(self.skeleton)

@@ -1,8 +1,9 @@
 """Registry of forecasting models.
 
-Each model lives in its own module, defines a `Config` dataclass and registers itself with
-`@register("name")`; the imports at the bottom of this file make registration happen. Adding a model
-is one new file plus one import line here.
+Each model lives in its own module, defines a `Config` dataclass (with an optional
+`skeleton_defaults(skeleton)` class method for defaults that depend on the species) and
+registers itself with `@register("name")`; the imports at the bottom of this file make
+registration happen. Adding a model is one new file plus one import line here.
 
 `build(name, dim, **overrides)` accepts overrides as Python values or as strings (the CLI's
 `--set key=value` delivers strings) and coerces strings to the field's declared type.
@@ -59,6 +60,13 @@ def _lookup(name: str) -> type[ForecastModel]:
 def config_class(name: str) -> type:
     """The `Config` dataclass of model `name`."""
     return _lookup(name).Config
+
+
+def skeleton_defaults(name: str, skeleton: str) -> dict[str, Any]:
+    """Settings of model `name` whose default depends on the skeleton it is trained on: its
+    `Config.skeleton_defaults(skeleton)`, where the config defines one."""
+    hook = getattr(config_class(name), "skeleton_defaults", None)
+    return dict(hook(skeleton)) if hook is not None else {}
 
 
 def _coerce(key: str, value: Any, annotation: Any) -> Any:
@@ -148,4 +156,12 @@ from . import (  # noqa: E402
     zero_velocity,  # noqa: F401
 )
 
-__all__ = ["MODELS", "ForecastModel", "available", "build", "config_class", "register"]
+__all__ = [
+    "MODELS",
+    "ForecastModel",
+    "available",
+    "build",
+    "config_class",
+    "register",
+    "skeleton_defaults",
+]

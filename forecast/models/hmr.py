@@ -80,6 +80,9 @@ from torch import Tensor, nn
 from . import register
 from .base import ForecastModel, residual_rollout
 
+# The paper's hidden sizes where they differ from the human one.
+SPECIES_HIDDEN = {"fish": 800, "mouse": 100}
+
 
 @dataclass(frozen=True)
 class HMRConfig:
@@ -90,6 +93,11 @@ class HMRConfig:
     steps: int = 10
     window: int = 3
     normalise_gates: bool = True
+
+    @classmethod
+    def skeleton_defaults(cls, skeleton: str) -> dict[str, int]:
+        """The paper's hidden size for the species (300 for humans and any other skeleton)."""
+        return {"hidden": SPECIES_HIDDEN.get(skeleton, cls.hidden)}
 
     def __post_init__(self) -> None:
         if self.hidden < 1:
