@@ -7,18 +7,14 @@ warm-up. Run: ``hmrsim bench api [--json OUT] [--repeats N]``.
 
 from __future__ import annotations
 
-import argparse
-import json
 import platform
 import statistics
 import time
 
 import torch
 
-from bench.arguments import positive_int
 from forecast import shipped
 from forecast.datasets import load_path
-from forecast.fileio import write_atomic
 from forecast.forecaster import Forecaster
 
 RECORDINGS = {"cmu": "cmu_walking.npz", "fish": "fish_s6.npz", "mouse": "mouse_s2.npz"}
@@ -54,19 +50,3 @@ def format_table(result: dict) -> str:
     for name, r in result["checkpoints"].items():
         lines.append(f"{name:<16}{r['frames']:>8}{r['median_ms']:>12.2f}{r['min_ms']:>10.2f}")
     return "\n".join(lines)
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="hmrsim bench api", description=__doc__.splitlines()[0])
-    parser.add_argument(
-        "--repeats", type=positive_int, default=50, help="timed forecasts per checkpoint (50)"
-    )
-    parser.add_argument("--threads", type=positive_int, default=1,
-                        help="torch intra-op threads (default 1, as a forecast uses)")  # fmt: skip
-    parser.add_argument("--json", help="write the result as JSON")
-    args = parser.parse_args(argv)
-    result = run(args.repeats, args.threads)
-    print(format_table(result))
-    if args.json:
-        write_atomic(args.json, (json.dumps(result, indent=2) + "\n").encode())
-    return 0

@@ -27,11 +27,8 @@ Use: ``hmrsim bench plausibility [--json OUT] [--data-dir DIR] [--windows N]``, 
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
 import statistics
-import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -39,10 +36,8 @@ from pathlib import Path
 import numpy as np
 
 from bench import sources as real_sources
-from bench.arguments import positive_int
 from forecast import skeleton as skeletons
 from forecast.errors import UserError
-from forecast.fileio import write_atomic
 from forecast.lie import minimal_rotation
 from forecast.motion import Motion
 from forecast.rollout import Rollout
@@ -50,7 +45,6 @@ from forecast.skeleton import Skeleton
 from sim import mjcf, poses
 from sim import plausibility as pl
 from sim import reference as references
-from sim.report import json_safe
 
 CORRUPTIONS = {
     "freezing": ("cmu", (0.4, 0.6, 0.8, 1.0), "fraction of the forecast frozen", "freezing"),
@@ -413,51 +407,3 @@ def format_table(result: dict) -> str:
             f"({cores}; with spectra and timeline {s['with_spectra_and_timeline_s'] * 1e3:.0f} ms)",
         ]
     return "\n".join(lines)
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="hmrsim bench plausibility",
-        description="Validity of the plausibility score on real motion and controlled "
-        "corruptions, and its speed (needs the real data folder).",
-    )
-    parser.add_argument(
-        "--data-dir",
-        type=Path,
-        default=references.default_data_dir(),
-        help="folder with cmu_mocap_expmap/, cmu_bvh/, cmu_asfamc/, animals/ and "
-        "h36m_marginals/ (default $HMRSIM_DATA)",
-    )
-    parser.add_argument("--json", type=Path, help="also write the results here (atomically)")
-    parser.add_argument(
-        "--windows",
-        type=positive_int,
-        default=None,
-        help="at most this many real windows per source, evenly spread (default all)",
-    )
-    parser.add_argument(
-        "--corruption-windows",
-        type=positive_int,
-        default=12,
-        help="real windows each corruption is applied to (default 12)",
-    )
-    parser.add_argument("--no-timing", action="store_true", help="skip the speed measurement")
-    args = parser.parse_args(argv)
-    try:
-        result = run(
-            args.data_dir,
-            max_windows=args.windows,
-            corruption_windows=args.corruption_windows,
-            timing=not args.no_timing,
-        )
-    except UserError as exc:
-        print(f"hmrsim: error: {exc}", file=sys.stderr)
-        return 2
-    print(format_table(result))
-    if args.json:
-        write_atomic(args.json, (json.dumps(json_safe(result), indent=2) + "\n").encode())
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -18,26 +18,21 @@ Reported: the seconds, and the seconds per 50 s of video. Target: 45 s per 50 s 
 cores (the demo renders its three 20 s videos, about 62 s of video, in at most 60 s). The median
 of ``repeats`` runs (other processes only ever slow a run).
 
-Use: ``python -m bench.render [--frames N] [--size 640x480] [--bodies 4] [--cores 2]
-[--repeats 1] [--json OUT]``, ``hmrsim bench render ...``, or :func:`run` from Python.
+Use: ``hmrsim bench render [--frames N] [--size 640x480] [--bodies 4] [--cores 2]
+[--repeats 1] [--json OUT]``, or :func:`run` from Python.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import multiprocessing
 import os
 import platform
 import statistics
 import tempfile
 import time
-from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
-
-from bench.arguments import positive_int
 
 TARGET_PER_50S = 45.0
 OBSERVED = 50
@@ -166,46 +161,3 @@ def format_table(result: dict[str, Any]) -> str:
         rows.append(("target", f"{result['target_per_50s']:g} s per 50 s of video: {ok}"))
     width = max(len(k) for k, _ in rows)
     return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
-
-
-def _size(text: str) -> tuple[int, int]:
-    w, _, h = text.lower().partition("x")
-    try:
-        return positive_int(w), positive_int(h)
-    except argparse.ArgumentTypeError:
-        raise argparse.ArgumentTypeError(
-            f"{text!r}: expected WIDTHxHEIGHT, two positive integers"
-        ) from None
-
-
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="hmrsim bench render", description=__doc__.split("\n")[0])
-    p.add_argument(
-        "--frames", type=positive_int, default=1250, help="forecast frames (default 1250)"
-    )
-    size = "x".join(map(str, DEFAULT_SIZE))
-    p.add_argument("--size", type=_size, default=DEFAULT_SIZE, help=f"WIDTHxHEIGHT ({size})")
-    p.add_argument("--bodies", type=positive_int, default=4, help="panels (default 4)")
-    p.add_argument(
-        "--cores", type=positive_int, default=2, help="CPUs to pin the run to (default 2)"
-    )
-    p.add_argument("--repeats", type=positive_int, default=1, help="runs; the median is reported")
-    p.add_argument("--json", help="also write the figures to this JSON file")
-    return p
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Command-line entry point; prints the table and optionally writes JSON."""
-    args = build_parser().parse_args(argv)
-    result = run(args.frames, args.size, args.bodies, args.cores, args.repeats)
-    print(format_table(result))
-    if args.json:
-        from forecast.fileio import write_atomic
-
-        write_atomic(args.json, (json.dumps(result, indent=2) + "\n").encode())
-        print(f"wrote {args.json}")
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

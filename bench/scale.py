@@ -23,9 +23,7 @@ Use: ``hmrsim bench scale [--rollouts N] [--seconds S] [--iterations N] [--json 
 
 from __future__ import annotations
 
-import argparse
 import itertools
-import json
 import os
 import tempfile
 import time
@@ -34,12 +32,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from bench.arguments import positive_int
 from forecast import distributed, shipped, threads
-from forecast.cli import seconds_arg
 from forecast.datasets import load_path
 from forecast.errors import UserError
-from forecast.fileio import write_atomic
 from forecast.forecaster import Forecaster
 from forecast.train import train
 from sim import batch
@@ -188,20 +183,3 @@ def format_table(result: dict) -> str:
         f"  2 processes, 1 thread each        {n2:>10.1f}  {n2 / n1:>8.2f}",
         f"  equivalent weights: {t['equivalent']}",
     ])  # fmt: skip
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="hmrsim bench scale", description=__doc__.splitlines()[0])
-    parser.add_argument("--rollouts", type=positive_int, default=96,
-                        help="rollouts to score (default 96)")  # fmt: skip
-    parser.add_argument("--seconds", type=seconds_arg, default=50.0,
-                        help="length of each forecast (default 50)")  # fmt: skip
-    parser.add_argument("--iterations", type=positive_int, default=30,
-                        help="training iterations per process count (default 30)")  # fmt: skip
-    parser.add_argument("--json", help="write the result as JSON")
-    args = parser.parse_args(argv)
-    result = run(args.rollouts, args.seconds, args.iterations)
-    print(format_table(result))
-    if args.json:
-        write_atomic(args.json, (json.dumps(result, indent=2) + "\n").encode())
-    return 0

@@ -39,15 +39,13 @@ cores (much longer on a busy machine: the table then carries a warning with the 
 On a shared machine `--threads 1` gives steadier figures: an OpenMP thread waiting for a descheduled
 sibling can slow multi-threaded kernels down several-fold.
 
-Use: `python -m bench.speed [--quick] [--json OUT] [--models hmr,res_gru] [--threads N]`, or
+Use: `hmrsim bench speed [--quick] [--json OUT] [--models hmr,res_gru] [--threads N]`, or
 `run()` and `format_table()` from Python.
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import json
 import multiprocessing
 import os
 import platform
@@ -55,11 +53,10 @@ import resource
 import statistics
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from bench.arguments import positive_int
 from forecast.errors import UserError
 
 DEFAULT_MODELS = ["hmr", "res_gru", "erd", "lstm3lr", "xyz", "dct_mlp"]
@@ -535,49 +532,3 @@ def _bound_notes(result: dict[str, Any]) -> list[str]:
             "implementation of the same mathematics: HMR buys parallelism with FLOPs."
         )
     return lines
-
-
-def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
-    """Arguments of the speed benchmark (reusable as a CLI sub-command's parser)."""
-    parser = parser or argparse.ArgumentParser(
-        prog="hmrsim bench speed",
-        description="Speed and memory of the forecasting models on this CPU.",
-    )
-    parser.add_argument(
-        "--quick", action="store_true", help="few repetitions (< 2 min on 2 idle cores)"
-    )
-    parser.add_argument("--json", metavar="OUT", help="also write the result as JSON to OUT")
-    parser.add_argument(
-        "--models",
-        nargs="+",
-        metavar="NAME",
-        help=f"models to measure, space or comma separated (default: {','.join(DEFAULT_MODELS)})",
-    )
-    parser.add_argument(
-        "--threads", type=positive_int, help="torch intra-op threads (default: torch's)"
-    )
-    return parser
-
-
-def run_cli(args: argparse.Namespace) -> int:
-    """Run from parsed `build_parser` arguments (for a CLI sub-command); prints the table."""
-    models = None
-    if args.models:
-        models = [name for item in args.models for name in item.split(",") if name]
-    result = run(quick=args.quick, models=models, threads=args.threads, progress=True)
-    print(format_table(result))
-    if args.json:
-        from forecast.fileio import write_atomic
-
-        write_atomic(args.json, (json.dumps(result, indent=2) + "\n").encode())
-        print(f"wrote {args.json}")
-    return 0
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Command-line entry point: `python -m bench.speed --help`."""
-    return run_cli(build_parser().parse_args(argv))
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

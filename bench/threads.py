@@ -21,8 +21,6 @@ Use: ``hmrsim bench threads [--repeats N] [--json OUT]``.
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
 import platform
 import statistics
@@ -33,11 +31,9 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
-from bench.arguments import positive_int
 from forecast import shipped
 from forecast import threads as torch_threads
 from forecast.datasets import load_path
-from forecast.fileio import write_atomic
 from forecast.forecaster import Forecaster
 
 TOLERANCE = 1.2
@@ -141,20 +137,3 @@ def format_table(result: dict) -> str:
             + f"{r['default_threads']:>9}{r['best_threads']:>6}{ratio:>14.2f}{flag}"
         )  # fmt: skip
     return "\n".join(lines)
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="hmrsim bench threads", description=__doc__.splitlines()[0]
-    )
-    parser.add_argument("--repeats", type=positive_int, default=3,
-                        help="timed runs per setting (default 3)")  # fmt: skip
-    parser.add_argument("--workloads", nargs="+", choices=list(WORKLOADS), metavar="NAME",
-                        help=f"only these ({', '.join(WORKLOADS)})")  # fmt: skip
-    parser.add_argument("--json", help="write the result as JSON")
-    args = parser.parse_args(argv)
-    result = run(args.repeats, args.workloads)
-    print(format_table(result))
-    if args.json:
-        write_atomic(args.json, (json.dumps(result, indent=2) + "\n").encode())
-    return 0

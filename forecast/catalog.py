@@ -3,11 +3,8 @@ was trained on and how its validation loss compares with zero-velocity's on the 
 
 from __future__ import annotations
 
-import argparse
-import json
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
-from forecast import models
 from forecast.checkpoint import load_tensors
 from forecast.fileio import read_json
 from forecast.shipped import checkpoint_names, checkpoint_path
@@ -84,34 +81,3 @@ def format_table(entries: list[Entry], markdown: bool = False) -> str:
         for r in [cols, *rows]
     ]
     return "\n".join([lines[0], "  ".join("-" * w for w in widths), *lines[1:]])
-
-
-def _list(args: argparse.Namespace) -> int:
-    entries = catalog()
-    if args.json:
-        data = [{**asdict(e), "versus_zero_velocity": e.versus_zero_velocity} for e in entries]
-        print(json.dumps(data, indent=2))
-        return 0
-    print(format_table(entries, markdown=args.markdown))
-    if not args.markdown:
-        names = ", ".join(sorted(models.MODELS))
-        print("\nUse a name with 'hmrsim predict --model NAME' or 'hmrsim evaluate --methods "
-              f"NAME'; architectures for 'hmrsim train --model': {names}")  # fmt: skip
-    return 0
-
-
-def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser(
-        "models",
-        help="the pretrained checkpoints shipped with hmrsim",
-        description="Pretrained checkpoints shipped inside the package: what each was trained "
-        "on, its size, and its validation loss beside zero-velocity's on the same windows "
-        "(ratio below 1: better than holding the last observed pose).",
-    )
-    sub = p.add_subparsers(dest="models_command", metavar="SUBCOMMAND")
-    p.set_defaults(func=lambda args: p.print_help() or 0)
-    ls = sub.add_parser("list", help="list the shipped checkpoints",
-                        description="List the shipped checkpoints.")  # fmt: skip
-    ls.add_argument("--markdown", action="store_true", help="as a Markdown table")
-    ls.add_argument("--json", action="store_true", help="as JSON")
-    ls.set_defaults(func=_list)

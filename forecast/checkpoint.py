@@ -23,7 +23,9 @@ from __future__ import annotations
 
 import fcntl
 import io
+import json
 import os
+from collections.abc import Sequence
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
@@ -31,8 +33,8 @@ from typing import Any
 import torch
 
 from forecast import fileio
-from forecast.errors import CheckpointError
-from forecast.fileio import DIGEST_KEY, check_digest, digest
+from forecast.errors import CheckpointError, UserError
+from forecast.fileio import DIGEST_KEY, check_digest, digest, read_json
 
 
 def code_version() -> str:
@@ -124,3 +126,24 @@ def load_weights(model: torch.nn.Module, path: Path) -> dict:
     if bad:
         raise CheckpointError(f"{path}: weights {bad[0]!r} contain NaN or inf (a diverged run?)")
     return data
+
+
+def validation_curves(
+    runs: Sequence[tuple[str | None, Path]],
+) -> tuple[dict[str, tuple[list[dict], dict]], str]:
+    """Each run's logged records and validation windows, by label (``None``: the run's model
+    name), and the windows they share; runs validated on different windows are refused."""
+    curves, held = {}, set()
+    for label, run in runs:
+        config = read_json(run / "config.json")
+        if "validation" not in config:
+            raise UserError(f"{run}: the run records no validation windows (an older run)")
+        records = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
+        curves[label if label is not None else config["model"]["name"]] = (
+            records, config["validation"]
+        )  # fmt: skip
+        v = config["validation"]
+        held.add(f"{config['train']['dataset']}, {v['windows']} windows held out by {v['by']}")
+    if len(held) != 1:
+        raise UserError(f"runs validated on different windows: {'; '.join(sorted(held))}")
+    return curves, held.pop()

@@ -1,4 +1,4 @@
-"""``hmrsim demo``: the whole pipeline on data and checkpoints shipped inside the package.
+"""The whole pipeline (``hmrsim demo``) on data and checkpoints shipped inside the package.
 
 For each species (a CMU walk for the human, the paper's fish and mouse test subjects): observe
 the first 50 frames of a real recording, forecast 50 s with HMR, Res-GRU and zero-velocity, write
@@ -9,19 +9,17 @@ ground truth and the forecasts, with their scores) and plot the score timelines;
 
 from __future__ import annotations
 
-import argparse
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
 from forecast import kinematics, metrics, shipped
-from forecast.cli import MAX_SECONDS, add_threads_option, seconds_arg, seconds_or_zero_arg
 from forecast.datasets import load_path
 from forecast.errors import UserError
 from forecast.fileio import write_atomic, write_json
 from forecast.forecaster import Forecaster
+from forecast.limits import MAX_SECONDS
 from sim import plausibility
 from sim.plots import plot_timeline
 from sim.report import PLAUSIBLE_SCORE
@@ -183,41 +181,3 @@ def run(
     write_json(out / "report.json", report)
     write_atomic(out / "summary.md", summary_markdown(report).encode())
     return report
-
-
-def _handle(args: argparse.Namespace) -> int:
-    species = tuple(SPECIES) if args.species == "all" else (args.species,)
-    width, _, height = args.size.partition("x")
-    try:
-        size = (int(width), int(height))
-    except ValueError:
-        raise UserError(f"--size {args.size!r}: expected WIDTHxHEIGHT") from None
-    video_seconds = None if args.video_seconds <= 0 else args.video_seconds
-    progress = not args.quiet and sys.stderr.isatty()  # no bar noise in logs
-    report = run(args.out, species, args.seconds, video_seconds, size, progress, args.threads)
-    print(summary_markdown(report))
-    print(f"wrote {Path(args.out).resolve()}: report.json, summary.md, rollouts, scores, videos")
-    return 0
-
-
-def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser(
-        "demo",
-        help="forecast, score and render 50 s for a human, a fish and a mouse",
-        description=(
-            "Run the whole pipeline on recordings and pretrained checkpoints shipped inside the "
-            "package: forecast 50 s with HMR, Res-GRU and zero-velocity, score every rollout, "
-            "render one video per species (a panel per body, with its per-second naturalness), "
-            "and write report.json and summary.md."
-        ),
-    )
-    p.add_argument("--out", default="demo_out", help="output folder (default demo_out)")
-    p.add_argument("--species", default="all", choices=[*SPECIES, "all"])
-    p.add_argument("--seconds", type=seconds_arg, default=50.0, help="forecast length (default 50)")
-    p.add_argument("--video-seconds", type=seconds_or_zero_arg, default=20.0,
-                   help="length of each video (default 20; 0: the whole forecast)")  # fmt: skip
-    size = "x".join(map(str, DEFAULT_SIZE))
-    p.add_argument("--size", default=size, help=f"video size (default {size})")
-    p.add_argument("--quiet", action="store_true", help="no progress bars")
-    add_threads_option(p, "forecast")
-    p.set_defaults(func=_handle)

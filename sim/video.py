@@ -40,7 +40,7 @@ import mujoco
 import numpy as np
 from tqdm import tqdm
 
-from forecast import cli as limits
+from forecast import limits
 from forecast.errors import UserError
 from forecast.fileio import temporary_beside
 from forecast.rollout import Rollout

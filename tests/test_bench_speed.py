@@ -9,6 +9,7 @@ import math
 import pytest
 
 from bench import speed
+from sim.cli import main
 
 TINY_SPEC = dataclasses.replace(
     speed.QUICK,
@@ -37,7 +38,7 @@ TINY_SPEC = dataclasses.replace(
 def bench_json(tmp_path_factory, monkeypatch_module):
     monkeypatch_module.setattr(speed, "QUICK", TINY_SPEC)
     out = tmp_path_factory.mktemp("bench") / "speed.json"
-    assert speed.main(["--quick", "--json", str(out), "--threads", "1"]) == 0
+    assert main(["bench", "speed", "--quick", "--json", str(out), "--threads", "1"]) == 0
     return json.loads(out.read_text())
 
 

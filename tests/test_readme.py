@@ -5,7 +5,7 @@ from pathlib import Path
 
 import imageio_ffmpeg
 
-from sim.cli import build_parser
+from sim.cli import command_names
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 
@@ -29,5 +29,5 @@ def test_every_documented_subcommand_exists():
     text = README.read_text()
     blocks = "\n".join(re.findall(r"```\n(.*?)```", text, flags=re.S))
     commands = set(re.findall(r"^hmrsim (\w[\w-]*)", blocks, flags=re.M))
-    known = set(build_parser()._subparsers._group_actions[0].choices)
+    known = set(command_names())
     assert commands and commands <= known, commands - known

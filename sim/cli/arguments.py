@@ -1,31 +1,30 @@
-"""The forecasting half of the ``hmrsim`` command line: ``data``, ``train``, ``evaluate``,
-``predict``. Each subcommand lives beside the code it drives and registers itself here; the full
-command (with the simulator's subcommands) is assembled in :mod:`sim.cli`."""
+"""Argument types and options shared by the commands: each refuses a bad value as a usage error
+(exit status 2) naming the option, before any work starts."""
 
 from __future__ import annotations
 
 import argparse
-import importlib
+from typing import Any, Protocol
 
 from forecast import threads
-
-# Modules with a ``register(subparsers)`` function, in the order ``--help`` lists them.
-COMMAND_MODULES = (
-    "forecast.datasets.commands",
-    "forecast.train",
-    "forecast.evaluate",
-    "forecast.predict",
-    "forecast.catalog",
-)
+from forecast.limits import MAX_FPS, MAX_SECONDS
 
 
-def add_commands(subparsers: argparse._SubParsersAction) -> None:
-    for module in COMMAND_MODULES:
-        importlib.import_module(module).register(subparsers)
+class Subparsers(Protocol):
+    """What a command's ``register`` is given: the object ``add_subparsers`` returns."""
+
+    def add_parser(self, name: str, **kwargs: Any) -> argparse.ArgumentParser: ...
+
+
+class Parser(argparse.ArgumentParser):
+    """Usage errors as one line naming the command, like every other user error."""
+
+    def error(self, message: str) -> None:  # argparse's hook; it must not return
+        self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
 
 
 def positive_int(text: str) -> int:
-    """An integer of at least 1; argparse reports anything else as a usage error (exit status 2)."""
+    """An integer of at least 1."""
     try:
         value = int(text)
     except ValueError:
@@ -33,12 +32,6 @@ def positive_int(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
     return value
-
-
-MAX_SECONDS = 3600.0
-"""The longest forecast or video a command makes (an hour; the paper's long horizon is 50 s)."""
-
-MAX_FPS = 1000.0
 
 
 def _bounded(text: str, what: str, upper: float, allow_zero: bool = False) -> float:
@@ -54,17 +47,17 @@ def _bounded(text: str, what: str, upper: float, allow_zero: bool = False) -> fl
 
 
 def seconds_arg(text: str) -> float:
-    """A duration in seconds, above 0 and at most :data:`MAX_SECONDS`."""
+    """A duration in seconds, above 0 and at most :data:`~forecast.limits.MAX_SECONDS`."""
     return _bounded(text, "seconds", MAX_SECONDS)
 
 
 def seconds_or_zero_arg(text: str) -> float:
-    """A duration in seconds from 0 (meaning: all of it) to :data:`MAX_SECONDS`."""
+    """A duration in seconds from 0 (meaning: all of it) to :data:`~forecast.limits.MAX_SECONDS`."""
     return _bounded(text, "seconds", MAX_SECONDS, allow_zero=True)
 
 
 def fps_arg(text: str) -> float:
-    """Frames per second, above 0 and at most :data:`MAX_FPS`."""
+    """Frames per second, above 0 and at most :data:`~forecast.limits.MAX_FPS`."""
     return _bounded(text, "a frame rate", MAX_FPS)
 
 

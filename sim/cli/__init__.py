@@ -1,31 +1,52 @@
 """The ``hmrsim`` command. It lives in ``sim`` because that is the one package that sees both
-halves (``sim`` imports ``forecast``, never the other way round)."""
+halves (``sim`` imports ``forecast``, never the other way round).
+
+Each command is a module of this package with ``NAME`` and ``register(subparsers)``, which adds
+the command's parser and sets ``func`` to the module's ``run(args)`` (a group's subcommands:
+``run_<name>``); the work is done by library functions that take typed parameters. Commands
+from other packages (``hmrsim bench``) are plugins: modules named by the ``hmrsim.commands``
+entry points of the installed distributions, with the same ``NAME`` and ``register``."""
 
 from __future__ import annotations
 
 import argparse
-import importlib
 import os
 import sys
 import warnings
-from importlib.metadata import PackageNotFoundError, version
+from importlib.metadata import entry_points
 
-from forecast import cli as forecast_cli
 from forecast import threads
+from forecast.checkpoint import code_version
 from forecast.errors import UserError
+from sim.cli import (
+    curves,
+    data,
+    demo,
+    evaluate,
+    models,
+    predict,
+    render,
+    score,
+    simulator,
+    train,
+)
+from sim.cli.arguments import Parser
 
-COMMAND_MODULES = ("sim.commands", "sim.render_commands", "sim.demo", "bench.commands")
+# In the order ``--help`` lists them.
+COMMANDS = (data, curves, train, evaluate, predict, models, simulator, score, render, demo)
+
+PLUGIN_GROUP = "hmrsim.commands"
 
 
-def _version() -> str:
-    try:
-        return version("hmrsim")
-    except PackageNotFoundError:
-        return "unknown"
+def plugins() -> list:
+    """The command modules other installed packages declare, by entry-point name (a package
+    installed twice, e.g. editable and from a stale build folder, counts once)."""
+    found = {ep.name: ep for ep in entry_points(group=PLUGIN_GROUP)}
+    return [found[name].load() for name in sorted(found)]
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(
+    parser = Parser(
         prog="hmrsim",
         description=(
             "Forecast the motion of articulated bodies (humans, fish, mice) with the HMR network "
@@ -33,19 +54,16 @@ def build_parser() -> argparse.ArgumentParser:
         ),
         epilog="Run 'hmrsim COMMAND --help' for the options of a command.",
     )
-    parser.add_argument("--version", action="version", version=f"hmrsim {_version()}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    forecast_cli.add_commands(sub)
-    for module in COMMAND_MODULES:
-        importlib.import_module(module).register(sub)
+    parser.add_argument("--version", action="version", version=f"hmrsim {code_version()}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
+    for module in (*COMMANDS, *plugins()):
+        module.register(sub)
     return parser
 
 
-class _Parser(argparse.ArgumentParser):
-    """Usage errors as one line naming the command, like every other user error."""
-
-    def error(self, message: str) -> None:  # argparse's hook; it must not return
-        self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+def command_names() -> list[str]:
+    """Every top-level command, in the order ``hmrsim --help`` lists them."""
+    return [module.NAME for module in (*COMMANDS, *plugins())]
 
 
 def _one_line_warning(message, category, filename, lineno, line=None) -> str:
@@ -80,7 +98,3 @@ def main(argv: list[str] | None = None) -> int:
         print(f"hmrsim: error: {where}: {exc.strerror or exc}", file=sys.stderr)
         return 2
     return int(result or 0)
-
-
-if __name__ == "__main__":
-    sys.exit(main())

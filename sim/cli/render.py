@@ -10,8 +10,10 @@ import re
 import time
 from pathlib import Path
 
-from forecast.cli import add_threads_option, fps_arg, seconds_arg
 from forecast.errors import UserError
+from sim.cli.arguments import Subparsers, add_threads_option, fps_arg, seconds_arg
+
+NAME = "render"
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -22,37 +24,9 @@ def parse_size(text: str) -> tuple[int, int]:
     return int(match.group(1)), int(match.group(2))
 
 
-def _handle(args: argparse.Namespace) -> int:
-    from forecast import rollout as rollouts
-    from sim import video
-
-    size = parse_size(args.size)
-    out = Path(args.output)
-    if out.suffix.lower() not in video.FORMATS:
-        # Checked before the rollouts are read, so that a typo costs nothing.
-        raise UserError(
-            f"-o {out}: unknown video format {out.suffix or '(none)'!r}; use .mp4 or .gif"
-        )
-    items = [rollouts.load(p) for p in args.rollouts]
-    if args.threads is not None:
-        os.environ["LP_NUM_THREADS"] = str(args.threads)  # read when the GL context opens
-    started = time.perf_counter()
-    timings: dict = {}
-    path = video.render(
-        items, out, size=size, fps=args.fps, seconds=args.seconds, progress=not args.quiet,
-        shadows=args.shadows, reflections=args.reflections, timings=timings,
-    )  # fmt: skip
-    if not args.quiet:
-        print(
-            f"wrote {path} ({timings.get('frames', 0)} frames, {size[0]}x{size[1]}, "
-            f"{time.perf_counter() - started:.1f} s)"
-        )
-    return 0
-
-
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: Subparsers) -> None:
     p = subparsers.add_parser(
-        "render",
+        NAME,
         help="render Rollout files into a video (.mp4 or .gif)",
         description=(
             "Render the ground truth and the forecasts of one or more Rollout files, each in its "
@@ -81,4 +55,32 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--reflections", action="store_true", help="reflect the bodies in the floor")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar or summary line")
     add_threads_option(p, "render", also=", and Mesa's software rasterizer's (LP_NUM_THREADS)")
-    p.set_defaults(func=_handle)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from forecast import rollout as rollouts
+    from sim import video
+
+    size = parse_size(args.size)
+    out = Path(args.output)
+    if out.suffix.lower() not in video.FORMATS:
+        # Checked before the rollouts are read, so that a typo costs nothing.
+        raise UserError(
+            f"-o {out}: unknown video format {out.suffix or '(none)'!r}; use .mp4 or .gif"
+        )
+    items = [rollouts.load(p) for p in args.rollouts]
+    if args.threads is not None:
+        os.environ["LP_NUM_THREADS"] = str(args.threads)  # read when the GL context opens
+    started = time.perf_counter()
+    timings: dict = {}
+    path = video.render(
+        items, out, size=size, fps=args.fps, seconds=args.seconds, progress=not args.quiet,
+        shadows=args.shadows, reflections=args.reflections, timings=timings,
+    )  # fmt: skip
+    if not args.quiet:
+        print(
+            f"wrote {path} ({timings.get('frames', 0)} frames, {size[0]}x{size[1]}, "
+            f"{time.perf_counter() - started:.1f} s)"
+        )
+    return 0

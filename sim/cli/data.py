@@ -15,79 +15,67 @@ import argparse
 import json
 from pathlib import Path
 
-import numpy as np
-
 from forecast import datasets
-from forecast.datasets.formats import FileDataset
 from forecast.datasets.npz import save_npz
+from forecast.datasets.summaries import present_splits, sequence_info, split_info
 from forecast.errors import UserError
 from forecast.motion import Motion
+from sim.cli.arguments import Subparsers
+
+NAME = "data"
 
 
-def sequence_info(m: Motion) -> dict:
-    """What ``data info`` reports of one sequence."""
-    sk = m.skeleton
-    bones = sk.lengths[1:][sk.lengths[1:] > 1e-9]
-    info = {
-        "name": m.name,
-        "source": m.source,
-        "action": m.meta.get("action", ""),
-        "kind": m.kind,
-        "frames": m.num_frames,
-        "fps": m.fps,
-        "seconds": m.num_frames / m.fps,
-        "skeleton": sk.name,
-        "joints": sk.num_joints,
-        "free_dof": sk.num_free,
-        "units": sk.units,
-        "bone_length": {
-            "min": float(bones.min()) if bones.size else 0.0,
-            "median": float(np.median(bones)) if bones.size else 0.0,
-            "max": float(bones.max()) if bones.size else 0.0,
-        },
-    }
-    if m.expmap is not None:
-        root = m.expmap[:, :3]
-        rot = m.expmap[:, 3:]
-        angle = np.linalg.norm(rot.reshape(len(rot), -1, 3), axis=-1)
-        info["ranges"] = {
-            "root_position": [
-                [float(lo), float(hi)] for lo, hi in zip(root.min(0), root.max(0), strict=True)
-            ],
-            "rotation_vector": [float(rot.min()), float(rot.max())],
-            "max_angle_rad": float(angle.max()),
-        }
-    else:
-        p = m.positions.reshape(-1, 3)
-        tracked = np.linalg.norm(m.positions[:, 1:] - m.positions[:, list(sk.parents[1:])], axis=-1)
-        info["ranges"] = {
-            "position": [[float(lo), float(hi)] for lo, hi in zip(p.min(0), p.max(0), strict=True)],
-            "tracked_bone_length": [float(tracked.min()), float(tracked.max())],
-        }
-    return info
+def register(subparsers: Subparsers) -> None:
+    """Add ``hmrsim data`` and its subcommands."""
+    parser = subparsers.add_parser(
+        NAME,
+        help="inspect and convert motion data",
+        description="Inspect datasets and motion files, and convert them to hmrsim .npz.",
+    )
+    sub = parser.add_subparsers(dest="data_command", metavar="SUBCOMMAND")
+    parser.set_defaults(func=lambda _args: parser.print_help() or 0)
 
+    p = sub.add_parser("list", help="the registered datasets and their test protocols")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=run_list)
 
-def split_info(ds: datasets.Dataset, data_dir, split: str, per_sequence: bool) -> dict:
-    loaded = ds.load_split(data_dir, split)
-    frames = [m.num_frames for m in loaded.motions]
-    out = {
-        "split": split,
-        "standard": ds.splits.get(split, ""),
-        "sequences": len(loaded.motions),
-        "frames": {
-            "total": int(sum(frames)),
-            "min": int(min(frames)) if frames else 0,
-            "median": float(np.median(frames)) if frames else 0.0,
-            "max": int(max(frames)) if frames else 0,
-        },
-        "missing": loaded.missing,
-    }
-    if loaded.motions:
-        sk = loaded.motions[0].skeleton
-        out["skeleton"] = sk.summary()
-    if per_sequence:
-        out["per_sequence"] = [sequence_info(m) for m in loaded.motions]
-    return out
+    p = sub.add_parser(
+        "info",
+        help="frames, fps, joints, DoF, bone lengths and value ranges",
+        description=(
+            "With a dataset name: a summary per split (sequences, frames, skeleton, missing "
+            "files). With a file or folder: frames, fps, joints, free DoF, bone lengths "
+            "(min/median/max) and value ranges of every sequence."
+        ),
+    )
+    p.add_argument("target", metavar="PATH-or-DATASET")
+    p.add_argument("--data-dir", help="the dataset's folder (for a dataset name)")
+    p.add_argument("--dataset", help="loader for PATH (default: from the file suffix)")
+    p.add_argument("--scale", type=float, default=1.0, help="BVH length scale (e.g. 56.444)")
+    p.add_argument("--units", default="", help="BVH: the unit lengths are in after --scale")
+    p.add_argument("--per-sequence", action="store_true", help="also list every sequence")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=run_info)
+
+    p = sub.add_parser(
+        "convert",
+        help="write sequences as one hmrsim .npz",
+        description=(
+            "Read IN (a dataset name, a file or a folder) with its loader and write every "
+            "sequence to OUT.npz (format: forecast.datasets.npz), atomically."
+        ),
+    )
+    p.add_argument("input", metavar="IN")
+    p.add_argument("-o", "--output", required=True, metavar="OUT.npz")
+    p.add_argument("--dataset", help="loader for IN (default: from the file suffix)")
+    p.add_argument("--data-dir", help="the dataset's folder (when IN is a dataset name)")
+    p.add_argument("--split", choices=("train", "test", "all"), default="all",
+                   help="which split of a dataset to convert (default all)")  # fmt: skip
+    p.add_argument("--scale", type=float, default=1.0, help="BVH length scale (e.g. 56.444)")
+    p.add_argument("--units", default="", help="BVH: the unit lengths are in after --scale")
+    p.add_argument("--sequence", help="keep only the sequence of this name")
+    p.add_argument("--frames", metavar="START:STOP", help="keep only these frames (0-based)")
+    p.set_defaults(func=run_convert)
 
 
 def _fmt_seq(s: dict) -> str:
@@ -107,7 +95,7 @@ def _fmt_seq(s: dict) -> str:
     )
 
 
-def _info(args: argparse.Namespace) -> int:
+def run_info(args: argparse.Namespace) -> int:
     _check_dataset(args)
     target = args.target
     if target in datasets.available() and args.dataset is None:
@@ -116,7 +104,7 @@ def _info(args: argparse.Namespace) -> int:
             "dataset": ds.summary(),
             "splits": {
                 split: split_info(ds, args.data_dir, split, args.per_sequence)
-                for split in _splits(ds, args.data_dir)
+                for split in present_splits(ds, args.data_dir)
             },
         }
         if args.json:
@@ -156,13 +144,6 @@ def _info(args: argparse.Namespace) -> int:
     return 0
 
 
-def _splits(ds: datasets.Dataset, data_dir) -> list[str]:
-    if isinstance(ds, FileDataset):
-        base = Path(data_dir) if data_dir else None
-        return ["train", "test"] if base is not None and (base / "test").is_dir() else ["train"]
-    return ["train", "test"]
-
-
 def _load(path: Path, args: argparse.Namespace) -> list[Motion]:
     options = {}
     if args.scale != 1.0 or args.units:
@@ -177,7 +158,7 @@ def _check_dataset(args: argparse.Namespace) -> None:
         datasets.get(args.dataset)  # an unknown name is a UserError listing the known ones
 
 
-def _convert(args: argparse.Namespace) -> int:
+def run_convert(args: argparse.Namespace) -> int:
     _check_dataset(args)
     out = Path(args.output)
     if out.suffix.lower() != ".npz":
@@ -221,7 +202,7 @@ def _convert(args: argparse.Namespace) -> int:
     return 0
 
 
-def _list(args: argparse.Namespace) -> int:
+def run_list(args: argparse.Namespace) -> int:
     rows = [datasets.get(name).summary() for name in datasets.available()]
     if args.json:
         print(json.dumps(rows, indent=2))
@@ -233,56 +214,3 @@ def _list(args: argparse.Namespace) -> int:
             mark = " [default]" if name == r["default_protocol"] else ""
             print(f"    {name}{mark}: {text}")
     return 0
-
-
-def register(subparsers: argparse._SubParsersAction) -> None:
-    """Add ``hmrsim data`` and its subcommands."""
-    parser = subparsers.add_parser(
-        "data",
-        help="inspect and convert motion data",
-        description="Inspect datasets and motion files, and convert them to hmrsim .npz.",
-    )
-    sub = parser.add_subparsers(dest="data_command", metavar="SUBCOMMAND")
-    parser.set_defaults(func=lambda _args: parser.print_help() or 0)
-
-    p = sub.add_parser("list", help="the registered datasets and their test protocols")
-    p.add_argument("--json", action="store_true", help="print JSON")
-    p.set_defaults(func=_list)
-
-    p = sub.add_parser(
-        "info",
-        help="frames, fps, joints, DoF, bone lengths and value ranges",
-        description=(
-            "With a dataset name: a summary per split (sequences, frames, skeleton, missing "
-            "files). With a file or folder: frames, fps, joints, free DoF, bone lengths "
-            "(min/median/max) and value ranges of every sequence."
-        ),
-    )
-    p.add_argument("target", metavar="PATH-or-DATASET")
-    p.add_argument("--data-dir", help="the dataset's folder (for a dataset name)")
-    p.add_argument("--dataset", help="loader for PATH (default: from the file suffix)")
-    p.add_argument("--scale", type=float, default=1.0, help="BVH length scale (e.g. 56.444)")
-    p.add_argument("--units", default="", help="BVH: the unit lengths are in after --scale")
-    p.add_argument("--per-sequence", action="store_true", help="also list every sequence")
-    p.add_argument("--json", action="store_true", help="print JSON")
-    p.set_defaults(func=_info)
-
-    p = sub.add_parser(
-        "convert",
-        help="write sequences as one hmrsim .npz",
-        description=(
-            "Read IN (a dataset name, a file or a folder) with its loader and write every "
-            "sequence to OUT.npz (format: forecast.datasets.npz), atomically."
-        ),
-    )
-    p.add_argument("input", metavar="IN")
-    p.add_argument("-o", "--output", required=True, metavar="OUT.npz")
-    p.add_argument("--dataset", help="loader for IN (default: from the file suffix)")
-    p.add_argument("--data-dir", help="the dataset's folder (when IN is a dataset name)")
-    p.add_argument("--split", choices=("train", "test", "all"), default="all",
-                   help="which split of a dataset to convert (default all)")  # fmt: skip
-    p.add_argument("--scale", type=float, default=1.0, help="BVH length scale (e.g. 56.444)")
-    p.add_argument("--units", default="", help="BVH: the unit lengths are in after --scale")
-    p.add_argument("--sequence", help="keep only the sequence of this name")
-    p.add_argument("--frames", metavar="START:STOP", help="keep only these frames (0-based)")
-    p.set_defaults(func=_convert)

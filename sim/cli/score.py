@@ -1,5 +1,4 @@
-"""The simulator's subcommands: ``hmrsim sim build-models``, ``hmrsim sim build-references``
-and ``hmrsim score``."""
+"""``hmrsim score``: the physical plausibility and naturalness of rollouts (0-100)."""
 
 from __future__ import annotations
 
@@ -9,59 +8,17 @@ import tempfile
 from pathlib import Path
 
 from forecast import rollout as rollouts
-from forecast import skeleton as skeletons
 from forecast import threads
-from forecast.cli import add_threads_option, positive_int
 from forecast.errors import UserError
+from forecast.fileio import write_atomic
+from sim.cli.arguments import Subparsers, add_threads_option, positive_int
+
+NAME = "score"
 
 
-def _sim_group(subparsers: argparse._SubParsersAction) -> argparse._SubParsersAction:
-    """The ``sim`` command's own subcommands."""
-    parser = subparsers.add_parser(
-        "sim",
-        help="MuJoCo models of the skeletons",
-        description="The MuJoCo side: models generated from the skeletons.",
-    )
-    parser.set_defaults(func=lambda args: parser.print_help() or 0)
-    return parser.add_subparsers(dest="sim_command", metavar="SUBCOMMAND")
-
-
-def register(subparsers: argparse._SubParsersAction) -> None:
-    sim = _sim_group(subparsers)
-    p = sim.add_parser(
-        "build-models",
-        help="write models_xml/<skeleton>.xml for the built-in skeletons",
-        description=(
-            "Generate the MJCF models of the built-in skeletons (h36m, cmu, fish, mouse) from "
-            "their definitions; joint ranges come from the training split of each dataset "
-            "(h36m: CMU motion re-targeted, as there are no H3.6M recordings here). The "
-            "committed files are exactly what this writes."
-        ),
-    )
-    p.add_argument("--out", type=Path, default=None,
-                   help="output folder (default: the models_xml package folder)")  # fmt: skip
-    p.add_argument("--data-dir", type=Path, default=None,
-                   help="real data folder (default $HMRSIM_DATA)")  # fmt: skip
-    p.add_argument("--skeleton", action="append", choices=skeletons.BUILTINS,
-                   help="only this skeleton (repeatable; default all)")  # fmt: skip
-    p.set_defaults(func=_build_models)
-
-    r = sim.add_parser(
-        "build-references",
-        help="write the reference statistics shipped for scoring without data",
-        description=(
-            "Compute the real-motion statistics the score is calibrated on from the training "
-            "split of the CMU, fish and mouse datasets and write them where the package ships "
-            "them (sim/assets/reference), so built-in skeletons can be scored with no data."
-        ),
-    )
-    r.add_argument("--out", type=Path, default=None, help="output folder (default: the package's)")
-    r.add_argument("--data-dir", type=Path, default=None,
-                   help="real data folder (default $HMRSIM_DATA)")  # fmt: skip
-    r.set_defaults(func=_build_references)
-
+def register(subparsers: Subparsers) -> None:
     s = subparsers.add_parser(
-        "score",
+        NAME,
         help="physical plausibility and naturalness of rollouts (0-100)",
         description=(
             "Drive the skeleton's MuJoCo model with a rollout's forecast and score it against "
@@ -107,40 +64,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="the Ray cluster to join (default: start a local one; 'auto': the "
                         "cluster this machine belongs to)")  # fmt: skip
     add_threads_option(s, "score")
-    s.set_defaults(func=_score)
+    s.set_defaults(func=run)
 
 
-def _data_dir(value: Path | None) -> Path:
-    from sim import reference as references
-
-    data_dir = value or references.default_data_dir()
-    if data_dir is None:
-        raise UserError("real motion data needed: pass --data-dir DIR (or set HMRSIM_DATA)")
-    if not Path(data_dir).is_dir():
-        raise UserError(f"{data_dir}: no such data folder")
-    return Path(data_dir)
-
-
-def _build_models(args: argparse.Namespace) -> int:
-    from sim import mjcf
-
-    out = args.out if args.out is not None else Path(str(mjcf.builtin_xml_path("h36m"))).parent
-    names = tuple(args.skeleton) if args.skeleton else skeletons.BUILTINS
-    for path in mjcf.build_models(out, _data_dir(args.data_dir), names):
-        print(path)
-    return 0
-
-
-def _build_references(args: argparse.Namespace) -> int:
-    from sim import plausibility
-
-    out = args.out or Path(__file__).resolve().parent / "assets" / "reference"
-    for path in plausibility.build_shipped_references(_data_dir(args.data_dir), out):
-        print(path)
-    return 0
-
-
-def _score(args: argparse.Namespace) -> int:
+def run(args: argparse.Namespace) -> int:
     from sim import batch
 
     if args.plot is not None and len(args.rollout) > 1:
@@ -197,7 +124,7 @@ def _print_many(names: list[str], records: dict[str, dict], args: argparse.Names
             print(report.summary(), end="\n\n")
     print(report_io.summary_table(names, reports))
     if args.json is not None:
-        rollouts.write_atomic(args.json, report_io.reports_json(names, reports).encode())
+        write_atomic(args.json, report_io.reports_json(names, reports).encode())
         print(f"report: {args.json}")
     if args.jsonl is not None:
         print(f"one line per rollout: {args.jsonl}")

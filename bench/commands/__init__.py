@@ -1,0 +1,35 @@
+"""``hmrsim bench``: the benchmarks of ``bench/`` (each prints a table and can write JSON).
+
+The ``hmrsim`` command finds this group through the ``hmrsim.commands`` entry point that
+pyproject.toml declares, so that ``sim`` never imports ``bench``. Each benchmark's command is a
+module here with ``register(subparsers)`` and ``run(args)``; the measuring is the benchmark
+module's ``run()`` and ``format_table()``."""
+
+from __future__ import annotations
+
+import argparse
+
+from bench.commands import api, plausibility, render, scale, speed, threads
+from sim.cli.arguments import Subparsers
+
+# In the order the group's description lists them.
+BENCHMARKS = (speed, plausibility, render, api, threads, scale)
+
+NAME = "bench"
+
+
+def register(subparsers: Subparsers) -> None:
+    p = subparsers.add_parser(
+        NAME,
+        help="run a benchmark (" + ", ".join(b.NAME for b in BENCHMARKS) + ")",
+        description="Benchmarks; figures are for the machine they run on. "
+        + "; ".join(f"{b.NAME}: {b.SUMMARY}" for b in BENCHMARKS),
+        epilog="examples:\n  hmrsim bench speed --quick\n  hmrsim bench speed --json "
+        "bench/speed.json\n  hmrsim bench plausibility --json bench/plausibility.json\n"
+        "Run 'hmrsim bench NAME --help' for a benchmark's options.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    # Plain argparse parsers: a benchmark's usage errors print its usage, as they always have.
+    sub = p.add_subparsers(dest="benchmark", required=True, parser_class=argparse.ArgumentParser)
+    for benchmark in sorted(BENCHMARKS, key=lambda b: b.NAME):
+        benchmark.register(sub)

@@ -1,0 +1,31 @@
+"""``hmrsim bench api``: latency of one 400 ms forecast through the Python API."""
+
+from __future__ import annotations
+
+import argparse
+
+from bench import api
+from forecast.fileio import write_json
+from sim.cli.arguments import Subparsers, positive_int
+
+NAME = "api"
+SUMMARY = "latency of one 400 ms forecast through the Python API"
+
+
+def register(subparsers: Subparsers) -> None:
+    p = subparsers.add_parser(NAME, description=api.__doc__.splitlines()[0])
+    p.add_argument(
+        "--repeats", type=positive_int, default=50, help="timed forecasts per checkpoint (50)"
+    )
+    p.add_argument("--threads", type=positive_int, default=1,
+                   help="torch intra-op threads (default 1, as a forecast uses)")  # fmt: skip
+    p.add_argument("--json", help="write the result as JSON")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    result = api.run(args.repeats, args.threads)
+    print(api.format_table(result))
+    if args.json:
+        write_json(args.json, result)
+    return 0

@@ -1,0 +1,32 @@
+"""``hmrsim bench scale``: scoring on 1, 2 workers and Ray; training on 1 and 2 processes."""
+
+from __future__ import annotations
+
+import argparse
+
+from bench import scale
+from forecast.fileio import write_json
+from sim.cli.arguments import Subparsers, positive_int, seconds_arg
+
+NAME = "scale"
+SUMMARY = "scoring on 1, 2 workers and Ray; training on 1 and 2 processes"
+
+
+def register(subparsers: Subparsers) -> None:
+    p = subparsers.add_parser(NAME, description=scale.__doc__.splitlines()[0])
+    p.add_argument("--rollouts", type=positive_int, default=96,
+                   help="rollouts to score (default 96)")  # fmt: skip
+    p.add_argument("--seconds", type=seconds_arg, default=50.0,
+                   help="length of each forecast (default 50)")  # fmt: skip
+    p.add_argument("--iterations", type=positive_int, default=30,
+                   help="training iterations per process count (default 30)")  # fmt: skip
+    p.add_argument("--json", help="write the result as JSON")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    result = scale.run(args.rollouts, args.seconds, args.iterations)
+    print(scale.format_table(result))
+    if args.json:
+        write_json(args.json, result)
+    return 0
