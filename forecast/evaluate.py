@@ -27,6 +27,7 @@ from forecast import threads as torch_threads
 from forecast.datasets.base import WindowSet
 from forecast.errors import UserError
 from forecast.forecaster import Forecaster
+from forecast.rollout import Space
 from forecast.skeleton import Skeleton
 
 METRICS = ("mae", "mje")
@@ -98,16 +99,16 @@ def evaluate_method(
     expmap_data = ws.windows[0].motion.expmap is not None
     for action, windows in ws.by_action().items():
         obs = np.stack(
-            [w.observed_frames("free" if fc.space == "lie" else "positions") for w in windows]
+            [w.observed_frames("free" if fc.space == Space.LIE else "positions") for w in windows]
         )
-        if fc.space == "positions":
+        if fc.space == Space.POSITIONS:
             obs = obs.reshape(len(obs), obs.shape[1], -1)
         pred = fc.forecast(obs, ws.predicted, threads=threads)
         bar.update(len(windows))
-        if fc.space == "lie":
+        if fc.space == Space.LIE:
             pred_full = kinematics.unpack(pred, sk)
         if "mae" in metric_names:
-            if fc.space != "lie":
+            if fc.space != Space.LIE:
                 out["mae"][action] = np.full(ws.predicted, np.nan)
             elif expmap_data:
                 gt = np.stack([w.future_frames("expmap") for w in windows])
@@ -120,7 +121,7 @@ def evaluate_method(
                 out["mae"][action] = metrics.lie_angle_error(pred[..., channels], gt[..., channels])
         if "mje" in metric_names:
             gt_pos = root_frame_positions(np.stack([w.future_frames("lie") for w in windows]), sk)
-            if fc.space == "lie":
+            if fc.space == Space.LIE:
                 pred_pos = root_frame_positions(pred_full, sk)
             else:
                 pred_pos = positions_in_root_frame(pred.reshape(*pred.shape[:2], -1, 3), sk)

@@ -23,15 +23,15 @@ from forecast.datasets.windows import Normalizer
 from forecast.errors import CheckpointError, UserError
 from forecast.fileio import read_json
 from forecast.motion import Motion
-from forecast.rollout import Rollout
+from forecast.rollout import Rollout, Space
 from forecast.rootframe import ROOT, ball_joint_columns, from_root_frame, to_root_frame
 from forecast.shipped import checkpoint_names, checkpoint_path
 from forecast.skeleton import Skeleton
 
 
-def model_arrays(motion: Motion, space: str) -> np.ndarray:
+def model_arrays(motion: Motion, space: Space) -> np.ndarray:
     """A motion as the ``(T, D)`` frames a model of ``space`` sees."""
-    if space == "lie":
+    if space == Space.LIE:
         return motion.free
     positions = motion.positions if motion.positions is not None else motion.joint_positions
     return positions.reshape(len(positions), -1)
@@ -70,13 +70,13 @@ class Forecaster:
         self.observed = int(observed)
         self.source = source
         # The model sees the root relative to the last observed frame (forecast.rootframe).
-        self.relative_root = bool(relative_root) and self.space == "lie"
+        self.relative_root = bool(relative_root) and self.space == Space.LIE
         self.ball_joints = ball_joint_columns(skeleton)
 
     @property
     def raw_dim(self) -> int:
         J = self.skeleton.num_joints
-        return self.skeleton.num_free if self.space == "lie" else 3 * J
+        return self.skeleton.num_free if self.space == Space.LIE else 3 * J
 
     # ------------------------------------------------------------------ construction
 

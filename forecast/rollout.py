@@ -27,6 +27,7 @@ import io
 import json
 import math
 from dataclasses import dataclass
+from enum import StrEnum
 from pathlib import Path
 
 import numpy as np
@@ -38,7 +39,14 @@ from forecast.fileio import write_atomic
 from forecast.skeleton import Skeleton
 
 FORMAT_VERSION = 1
-SPACES = ("lie", "positions")
+
+
+class Space(StrEnum):
+    """What a forecast's frames hold: the skeleton's free Lie parameters, or joint positions
+    (``3 J`` numbers a frame, for forecasters that may stretch bones)."""
+
+    LIE = "lie"
+    POSITIONS = "positions"
 
 
 @dataclass(frozen=True, eq=False)
@@ -49,12 +57,14 @@ class Rollout:
     predicted: np.ndarray
     method: str
     ground_truth: np.ndarray | None = None
-    space: str = "lie"
+    space: Space = Space.LIE
     root: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        if self.space not in SPACES:
-            raise UserError(f"rollout: unknown space {self.space!r}; expected one of {SPACES}")
+        if self.space not in tuple(Space):
+            spaces = tuple(s.value for s in Space)
+            raise UserError(f"rollout: unknown space {self.space!r}; expected one of {spaces}")
+        object.__setattr__(self, "space", Space(self.space))
         D = self.dim
         for name in ("observed", "predicted", "ground_truth"):
             value = getattr(self, name)
@@ -83,14 +93,14 @@ class Rollout:
     @property
     def dim(self) -> int:
         J = self.skeleton.num_joints
-        return self.skeleton.num_free if self.space == "lie" else 3 * J
+        return self.skeleton.num_free if self.space == Space.LIE else 3 * J
 
     def positions(self, which: str = "predicted") -> np.ndarray:
         """Joint positions ``(T, J, 3)`` of ``observed``, ``predicted`` or ``ground_truth``."""
         frames = getattr(self, which)
         if frames is None:
             raise UserError(f"rollout has no {which} frames")
-        if self.space == "positions":
+        if self.space == Space.POSITIONS:
             return frames.reshape(len(frames), -1, 3)
         return kinematics.free_to_positions(frames, self.skeleton)
 
@@ -101,7 +111,7 @@ class Rollout:
             "format_version": np.array(FORMAT_VERSION),
             "skeleton": np.array(sk.name if sk.is_builtin() else json.dumps(sk.to_dict())),
             "fps": np.array(float(self.fps)),
-            "space": np.array(self.space),
+            "space": np.array(self.space.value),
             "observed": self.observed,
             "predicted": self.predicted,
             "method": np.array(self.method),
@@ -145,7 +155,7 @@ def load(path: str | Path) -> Rollout:
             predicted=data["predicted"],
             method=fileio.text(data, "method", where, default="unknown"),
             ground_truth=data.get("ground_truth"),
-            space=fileio.text(data, "space", where, default="lie"),
+            space=fileio.text(data, "space", where, default=Space.LIE),
             root=data.get("root"),
         )
     except UserError as exc:

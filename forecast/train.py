@@ -52,6 +52,7 @@ from forecast.fileio import read_json, write_atomic, write_json
 from forecast.forecaster import model_arrays
 from forecast.losses import LOSSES, MotionLoss, bone_weights, free_joint_index
 from forecast.motion import Motion
+from forecast.rollout import Space
 from forecast.rootframe import ball_joint_columns, to_root_frame
 
 ROOT_FRAMES = ("relative", "absolute")
@@ -205,7 +206,7 @@ class Trainer:
             **model_settings,
         }
         self.space = model_cls.space
-        self.relative_root = self.space == "lie" and config.root == "relative"
+        self.relative_root = self.space == Space.LIE and config.root == "relative"
         self.ball_joints = ball_joint_columns(self.skeleton)
         arrays = [model_arrays(m, self.space) for m in motions]
         window = config.observed + config.horizon
@@ -254,7 +255,7 @@ class Trainer:
         c = self.config
         if c.loss not in LOSSES:
             raise UserError(f"unknown loss {c.loss!r}; choose one of {', '.join(LOSSES)}")
-        if self.space != "lie" or c.loss == "l2":
+        if self.space != Space.LIE or c.loss == "l2":
             return MotionLoss("l2")  # the chain loss is defined on Lie parameters only
         joint = free_joint_index(self.skeleton)[self.normalizer.used]
         return MotionLoss("chain", joint, bone_weights(self.skeleton))

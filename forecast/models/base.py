@@ -21,18 +21,20 @@ from typing import Any, ClassVar
 import torch
 from torch import Tensor, nn
 
+from forecast.rollout import Space
+
 
 class ForecastModel(nn.Module, abc.ABC):
     """Base class; subclasses set the class attributes and implement `forward`.
 
     Class attributes: `name` (registry key, set by `register`), `Config` (the dataclass of
-    hyper-parameters), `space` ("lie" for Lie-algebra parameters, "positions" for joint coordinates)
-    and `trainable` (False for parameter-free baselines).
+    hyper-parameters), `space` (`Space.LIE` for Lie-algebra parameters, `Space.POSITIONS` for
+    joint coordinates) and `trainable` (False for parameter-free baselines).
     """
 
     name: ClassVar[str] = ""
     Config: ClassVar[type]
-    space: ClassVar[str] = "lie"
+    space: ClassVar[Space] = Space.LIE
     trainable: ClassVar[bool] = True
 
     def __init__(self, dim: int, config: Any) -> None:

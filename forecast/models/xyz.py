@@ -3,7 +3,7 @@
 Liu, Wu, et al., "Towards Natural and Accurate Future Motion Prediction of Humans and Animals",
 CVPR 2019: the raw-coordinate baseline against which the paper shows the benefit of the Lie-algebra
 representation: 3 stacked LSTM layers on joint positions (D = 3 x joints, e.g. 96 for H3.6M's 32
-joints), `space = "positions"`.
+joints), `space = Space.POSITIONS`.
 
 Configuration and choices where the paper is silent:
 - hidden 1000 per layer (as LSTM-3LR, which it mirrors), 3 layers, linear output.
@@ -17,6 +17,8 @@ Configuration and choices where the paper is silent:
 from __future__ import annotations
 
 from dataclasses import dataclass
+
+from forecast.rollout import Space
 
 from . import register
 from .lstm3lr import LSTM3LR
@@ -40,4 +42,4 @@ class XYZ(LSTM3LR):
     """Stacked LSTM on joint coordinates with a residual output."""
 
     Config = XYZConfig
-    space = "positions"
+    space = Space.POSITIONS
