@@ -63,7 +63,8 @@ def _score() -> Callable[[], object]:
 
 
 def _train() -> Callable[[], object]:
-    from forecast.train import Trainer, split_settings
+    from forecast.train import Trainer
+    from forecast.train_config import split_settings
 
     config, model = split_settings({"dataset": "synthetic-human", "model": "hmr", "hidden": 128})
     trainer = Trainer(config, model, tempfile.mkdtemp(prefix="hmrsim-bench-"))

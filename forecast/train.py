@@ -28,8 +28,6 @@ import dataclasses
 import json
 import math
 import time
-import tomllib
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -40,8 +38,6 @@ from forecast import datasets, distributed, models
 from forecast import threads as torch_threads
 from forecast.checkpoint import CheckpointError, RunLock, code_version, load_tensors, save_tensors
 from forecast.datasets.windows import (
-    SAMPLERS,
-    VALIDATION_SPLITS,
     Normalizer,
     TrainSampler,
     split_validation,
@@ -54,126 +50,12 @@ from forecast.losses import LOSSES, MotionLoss, bone_weights, free_joint_index
 from forecast.motion import Motion
 from forecast.rollout import Space
 from forecast.rootframe import ball_joint_columns, to_root_frame
+from forecast.train_config import RootFrame, TrainConfig, split_settings
 
-ROOT_FRAMES = ("relative", "absolute")
 # Training windows on which zero-velocity's reference loss is measured (seeded, fixed).
 REFERENCE_WINDOWS = 1024
 # Normalisation statistics come from training windows starting every this many frames.
 NORMALIZER_STRIDE = 5
-
-
-@dataclass
-class TrainConfig:
-    dataset: str = "synthetic-mouse"
-    model: str = "hmr"
-    data_dir: str | None = None
-    iterations: int = 20000
-    batch_size: int = 16
-    lr: float = 1e-3
-    lr_decay: float = 0.9
-    lr_decay_every: int = 10000
-    clip: float = 5.0
-    observed: int = 50
-    horizon: int = 10
-    loss: str = "chain"
-    position_weight: float = 0.0
-    seed: int = 0
-    sample_by: str = ""  # "": the dataset's default (Dataset.sample_by)
-    val_by: str = ""  # "": the dataset's default (Dataset.validation_by)
-    val_fraction: float = 0.1  # for val_by=tail only
-    val_every: int = 250
-    val_windows: int = 256
-    root: str = "relative"
-    checkpoint_every: int = 1000
-    threads: int = 0  # 0: the measured default for training (forecast.threads)
-
-    def __post_init__(self) -> None:
-        at_least_one = ("iterations", "batch_size", "lr_decay_every", "observed", "horizon",
-                        "val_every", "val_windows", "checkpoint_every")  # fmt: skip
-        for key in at_least_one:
-            if getattr(self, key) < 1:
-                raise UserError(f"setting {key}={getattr(self, key)}: must be at least 1")
-        positive = {"lr": self.lr, "clip": self.clip}
-        for key, value in positive.items():
-            if not (value > 0 and math.isfinite(value)):  # also catches NaN
-                raise UserError(f"setting {key}={value}: must be a positive number")
-        if self.seed < 0:
-            raise UserError(f"setting seed={self.seed}: must be >= 0")
-        if not 0 < self.lr_decay <= 1:
-            raise UserError(f"setting lr_decay={self.lr_decay}: must be in (0, 1]")
-        if not self.position_weight >= 0:
-            raise UserError(f"setting position_weight={self.position_weight}: must be >= 0")
-        if self.threads < 0:
-            raise UserError(f"setting threads={self.threads}: must be >= 0 (0: the default)")
-        if self.val_by and self.val_by not in VALIDATION_SPLITS:
-            raise UserError(
-                f"setting val_by={self.val_by}: choose one of {', '.join(VALIDATION_SPLITS)}"
-            )
-        if self.sample_by and self.sample_by not in SAMPLERS:
-            raise UserError(
-                f"setting sample_by={self.sample_by}: choose one of {', '.join(SAMPLERS)}"
-            )
-        if self.root not in ROOT_FRAMES:
-            raise UserError(f"setting root={self.root}: choose one of {', '.join(ROOT_FRAMES)}")
-
-
-TRAIN_KEYS = {f.name for f in dataclasses.fields(TrainConfig)}
-
-
-def _coerce(value, target_type):
-    if not isinstance(value, str):
-        # From a TOML file: already typed, and it must be the setting's type.
-        numeric = isinstance(value, int | float) and not isinstance(value, bool)
-        if target_type in (int, "int") and not (numeric and float(value).is_integer()):
-            raise ValueError
-        if target_type in (float, "float") and not numeric:
-            raise ValueError
-        if target_type in (str, "str") or (target_type == "str | None" and value is not None):
-            raise ValueError
-        return int(value) if target_type in (int, "int") else value
-    if target_type in (int, "int"):
-        return int(value)
-    if target_type in (float, "float"):
-        return float(value)
-    if value.lower() in ("none", "null", ""):
-        return None
-    return value
-
-
-def split_settings(settings: dict) -> tuple[TrainConfig, dict]:
-    """Train keys into a :class:`TrainConfig`; every other key is a model setting."""
-    train, model = {}, {}
-    types = {f.name: f.type for f in dataclasses.fields(TrainConfig)}
-    for key, value in settings.items():
-        if key in TRAIN_KEYS:
-            try:
-                train[key] = _coerce(value, types[key])
-            except ValueError:
-                expected = getattr(types[key], "__name__", str(types[key]))
-                raise UserError(f"setting {key}={value!r}: expected {expected}") from None
-        else:
-            model[key] = value
-    return TrainConfig(**train), model
-
-
-def read_config_file(path: str) -> dict:
-    p = Path(path)
-    if not p.is_file():
-        raise UserError(f"{p}: no such config file")
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except UnicodeDecodeError:
-        raise UserError(f"{p}: not a UTF-8 text file (TOML is UTF-8)") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise UserError(f"{p}: not valid TOML ({exc})") from None
-    flat = {}
-    for key, value in data.items():
-        # [train] and [model] tables are allowed for readability; keys are unique across them.
-        if isinstance(value, dict):
-            flat.update(value)
-        else:
-            flat[key] = value
-    return flat
 
 
 class Trainer:
@@ -206,7 +88,7 @@ class Trainer:
             **model_settings,
         }
         self.space = model_cls.space
-        self.relative_root = self.space == Space.LIE and config.root == "relative"
+        self.relative_root = self.space == Space.LIE and config.root == RootFrame.RELATIVE
         self.ball_joints = ball_joint_columns(self.skeleton)
         arrays = [model_arrays(m, self.space) for m in motions]
         window = config.observed + config.horizon

@@ -6,8 +6,8 @@ import argparse
 
 from forecast import models
 from forecast.errors import UserError
-from forecast.train import TRAIN_KEYS, read_config_file
 from forecast.train import train as train_run
+from forecast.train_config import TRAIN_KEYS, read_config_file
 from sim.cli.arguments import Subparsers, positive_int
 
 NAME = "train"
