@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from bench import api
-from forecast.fileio import write_json
+from bench.commands.output import report
 from sim.cli.arguments import Subparsers, positive_int
 
 NAME = "api"
@@ -25,7 +25,4 @@ def register(subparsers: Subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     result = api.run(args.repeats, args.threads)
-    print(api.format_table(result))
-    if args.json:
-        write_json(args.json, result)
-    return 0
+    return report(api.format_table(result), result, args.json)

@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from bench import plausibility
-from forecast.fileio import write_json
+from bench.commands.output import report
 from sim import reference as references
 from sim.cli.arguments import Subparsers, positive_int
 from sim.report import json_safe
@@ -52,7 +52,4 @@ def run(args: argparse.Namespace) -> int:
         corruption_windows=args.corruption_windows,
         timing=not args.no_timing,
     )
-    print(plausibility.format_table(result))
-    if args.json:
-        write_json(args.json, json_safe(result))
-    return 0
+    return report(plausibility.format_table(result), json_safe(result), args.json)

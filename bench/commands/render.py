@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from bench import render
-from forecast.fileio import write_json
+from bench.commands.output import report
 from sim.cli.arguments import Subparsers, positive_int
 
 NAME = "render"
@@ -40,8 +40,4 @@ def register(subparsers: Subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     result = render.run(args.frames, args.size, args.bodies, args.cores, args.repeats)
-    print(render.format_table(result))
-    if args.json:
-        write_json(args.json, result)
-        print(f"wrote {args.json}")
-    return 0
+    return report(render.format_table(result), result, args.json, announce=True)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from bench import scale
-from forecast.fileio import write_json
+from bench.commands.output import report
 from sim.cli.arguments import Subparsers, positive_int, seconds_arg
 
 NAME = "scale"
@@ -26,7 +26,4 @@ def register(subparsers: Subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     result = scale.run(args.rollouts, args.seconds, args.iterations)
-    print(scale.format_table(result))
-    if args.json:
-        write_json(args.json, result)
-    return 0
+    return report(scale.format_table(result), result, args.json)

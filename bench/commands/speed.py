@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from bench import speed
-from forecast.fileio import write_json
+from bench.commands.output import report
 from sim.cli.arguments import Subparsers, positive_int
 
 NAME = "speed"
@@ -34,8 +34,4 @@ def run(args: argparse.Namespace) -> int:
     if args.models:
         models = [name for item in args.models for name in item.split(",") if name]
     result = speed.run(quick=args.quick, models=models, threads=args.threads, progress=True)
-    print(speed.format_table(result))
-    if args.json:
-        write_json(args.json, result)
-        print(f"wrote {args.json}")
-    return 0
+    return report(speed.format_table(result), result, args.json, announce=True)

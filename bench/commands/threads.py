@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from bench import threads
-from forecast.fileio import write_json
+from bench.commands.output import report
 from sim.cli.arguments import Subparsers, positive_int
 
 NAME = "threads"
@@ -24,7 +24,4 @@ def register(subparsers: Subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     result = threads.run(args.repeats, args.workloads)
-    print(threads.format_table(result))
-    if args.json:
-        write_json(args.json, result)
-    return 0
+    return report(threads.format_table(result), result, args.json)
