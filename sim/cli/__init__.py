@@ -14,6 +14,7 @@ import os
 import sys
 import warnings
 from importlib.metadata import entry_points
+from types import ModuleType
 
 from forecast import threads
 from forecast.checkpoint import code_version
@@ -38,7 +39,7 @@ COMMANDS = (data, curves, train, evaluate, predict, models, simulator, score, re
 PLUGIN_GROUP = "hmrsim.commands"
 
 
-def plugins() -> list:
+def plugins() -> list[ModuleType]:
     """The command modules other installed packages declare, by entry-point name (a package
     installed twice, e.g. editable and from a stale build folder, counts once)."""
     found = {ep.name: ep for ep in entry_points(group=PLUGIN_GROUP)}
