@@ -1,4 +1,4 @@
-"""``hmrsim evaluate``: forecasters side by side on a dataset's standard test windows.
+"""Forecasters side by side on a dataset's standard test windows (``hmrsim evaluate``).
 
 Metrics (definitions in :mod:`forecast.metrics`):
 
