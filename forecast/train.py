@@ -71,7 +71,7 @@ class Trainer:
         self.config = config
         self.shard = shard
         self.run_dir = Path(run_dir)
-        dataset = datasets.get(config.dataset)
+        dataset = dataset_for(config)
         motions = dataset.sequences(config.data_dir, "train")
         if not motions:
             raise UserError(f"dataset {config.dataset!r}: no training sequences found")
@@ -266,6 +266,8 @@ class Trainer:
         # its share.
         batch = self._batch(self.sampler.sample(c.batch_size)[self.shard.share(c.batch_size)])
         obs, fut = batch[:, : c.observed], batch[:, c.observed :]
+        if c.input_noise:
+            obs = obs + c.input_noise * torch.randn_like(obs)
         pred = self.trained(obs, c.horizon)
         loss = self.loss(pred, fut)
         self.optimizer.zero_grad(set_to_none=True)
@@ -340,6 +342,24 @@ class Trainer:
             "validation": self.validation_info,
             "run_dir": str(self.run_dir),
         }
+
+
+def dataset_for(config: TrainConfig) -> datasets.Dataset:
+    """The training dataset, restricted to ``config.actions`` where they are given."""
+    if not config.actions:
+        return datasets.get(config.dataset)
+    dataset = datasets.get(config.dataset)
+    known = getattr(dataset, "actions", None)
+    if not isinstance(known, tuple):
+        raise UserError(f"setting actions: dataset {config.dataset!r} has no actions to choose")
+    chosen = tuple(a.strip() for a in config.actions.split(","))
+    unknown = [a for a in chosen if a not in known]
+    if unknown:
+        raise UserError(
+            f"setting actions: {', '.join(unknown)} not among {config.dataset!r}'s actions "
+            f"({', '.join(known)})"
+        )
+    return datasets.get(config.dataset, actions=chosen)
 
 
 def validation_label(motion: Motion, by: str) -> str:

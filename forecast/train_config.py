@@ -27,6 +27,7 @@ class TrainConfig:
     dataset: str = "synthetic-mouse"
     model: str = "hmr"
     data_dir: str | None = None
+    actions: str = ""  # comma-separated: train on these actions only (CMU, H3.6M); "": all
     iterations: int = 20000
     batch_size: int = 16
     lr: float = 1e-3
@@ -37,6 +38,13 @@ class TrainConfig:
     horizon: int = 10
     loss: str = "chain"
     position_weight: float = 0.0
+    # Gaussian noise (std, in normalised units) on the observed frames of each training window:
+    # a model fed its own slightly-off forecasts for minutes must have seen off inputs.
+    input_noise: float = 0.0
+    # Forecasts longer than this many frames are made of chunks this long, each from the last
+    # `observed` frames (re-anchored, so the root-relative inputs stay in the trained range); 0:
+    # one pass. Recorded with the run; used by the Forecaster.
+    anchor_every: int = 0
     seed: int = 0
     sample_by: str = ""  # "": the dataset's default (Dataset.sample_by)
     val_by: str = ""  # "": the dataset's default (Dataset.validation_by)
@@ -63,6 +71,10 @@ class TrainConfig:
             raise UserError(f"setting lr_decay={self.lr_decay}: must be in (0, 1]")
         if not self.position_weight >= 0:
             raise UserError(f"setting position_weight={self.position_weight}: must be >= 0")
+        if not (self.input_noise >= 0 and math.isfinite(self.input_noise)):
+            raise UserError(f"setting input_noise={self.input_noise}: must be >= 0")
+        if self.anchor_every < 0:
+            raise UserError(f"setting anchor_every={self.anchor_every}: must be >= 0 (0: never)")
         if self.threads < 0:
             raise UserError(f"setting threads={self.threads}: must be >= 0 (0: the default)")
         if self.val_by and self.val_by not in VALIDATION_SPLITS:
@@ -73,6 +85,8 @@ class TrainConfig:
             raise UserError(
                 f"setting sample_by={self.sample_by}: choose one of {', '.join(SAMPLERS)}"
             )
+        if self.actions and not all(a.strip() for a in self.actions.split(",")):
+            raise UserError(f"setting actions={self.actions!r}: an empty action name")
         if self.root not in tuple(RootFrame):
             raise UserError(f"setting root={self.root}: choose one of {', '.join(RootFrame)}")
 

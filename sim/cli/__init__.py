@@ -24,6 +24,7 @@ from sim.cli import (
     data,
     demo,
     evaluate,
+    experiment,
     models,
     predict,
     render,
@@ -34,7 +35,9 @@ from sim.cli import (
 from sim.cli.arguments import Parser
 
 # In the order ``--help`` lists them.
-COMMANDS = (data, curves, train, evaluate, predict, models, simulator, score, render, demo)
+COMMANDS = (
+    data, curves, train, evaluate, predict, models, simulator, score, render, demo, experiment
+)  # fmt: skip
 
 PLUGIN_GROUP = "hmrsim.commands"
 

@@ -7,6 +7,7 @@ import argparse
 from typing import Any, Protocol
 
 from forecast import threads
+from forecast.errors import UserError
 from forecast.limits import MAX_FPS, MAX_SECONDS
 
 
@@ -72,3 +73,14 @@ def add_threads_option(parser: argparse.ArgumentParser, workload: str, also: str
         "work, see docs/choices.md)",
     )  # fmt: skip
     parser.set_defaults(threads_workload=workload)
+
+
+def parse_sets(items: list[str]) -> dict[str, str]:
+    """``--set KEY=VALUE`` items as settings (values stay strings; the settings coerce them)."""
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise UserError(f"--set {item!r}: expected key=value")
+        out[key.strip()] = value.strip()
+    return out

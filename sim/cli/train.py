@@ -5,10 +5,9 @@ from __future__ import annotations
 import argparse
 
 from forecast import models
-from forecast.errors import UserError
 from forecast.train import train as train_run
 from forecast.train_config import TRAIN_KEYS, read_config_file
-from sim.cli.arguments import Subparsers, positive_int
+from sim.cli.arguments import Subparsers, parse_sets, positive_int
 
 NAME = "train"
 
@@ -75,13 +74,3 @@ def run(args: argparse.Namespace) -> int:
         f"training windows (ratio {v['zero_velocity_ratio']:.2f}); run in {args.out}"
     )
     return 0
-
-
-def parse_sets(items: list[str]) -> dict:
-    out = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise UserError(f"--set {item!r}: expected key=value")
-        out[key.strip()] = value.strip()
-    return out
