@@ -10,8 +10,6 @@ timed too, in alternation so that both see the same machine load. Run:
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
 import platform
 import time
@@ -19,10 +17,8 @@ import time
 import numpy as np
 import torch
 
-from bench.arguments import positive_int
 from forecast import shipped
 from forecast.datasets import load_path
-from forecast.rollout import write_atomic
 from forecast.streaming import StreamingForecaster
 
 RECORDINGS = {"cmu": "cmu_walking.npz", "fish": "fish_s6.npz", "mouse": "mouse_s2.npz"}
@@ -70,19 +66,3 @@ def format_table(result: dict) -> str:
                      f"{r['batch_p50_ms']:>14.2f}")  # fmt: skip
     lines.append("batch: Forecaster.forecast on the same window, timed after every tenth push")
     return "\n".join(lines)
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="hmrsim bench stream",
-                                     description=__doc__.splitlines()[0])  # fmt: skip
-    parser.add_argument("--pushes", type=positive_int, default=1000,
-                        help="timed pushes per checkpoint, after the warm-up (1000)")  # fmt: skip
-    parser.add_argument("--threads", type=positive_int, default=1,
-                        help="torch intra-op threads (default 1)")  # fmt: skip
-    parser.add_argument("--json", help="write the result as JSON")
-    args = parser.parse_args(argv)
-    result = run(args.pushes, args.threads)
-    print(format_table(result))
-    if args.json:
-        write_atomic(args.json, (json.dumps(result, indent=2) + "\n").encode())
-    return 0

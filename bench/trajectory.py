@@ -12,14 +12,11 @@ where the body was moving when observed (mean speed at least ``MIN_SPEED`` sizes
 
 from __future__ import annotations
 
-import argparse
-import json
 from pathlib import Path
 
 import numpy as np
 
 from forecast import datasets, evaluate, trajectory
-from forecast.fileio import write_atomic
 from forecast.forecaster import Forecaster
 
 KINEMATIC = ("hold", "constant_velocity", "body_frame")
@@ -126,20 +123,3 @@ def format_table(result: dict) -> str:
         for m, v in lg["moving_mean"].items():
             lines.append(f"  {m:18s} " + " ".join(_fmt(v[str(h)]) for h in LONG_HORIZONS_S))
     return "\n".join(lines)
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="hmrsim bench trajectory",
-                                     description=__doc__.splitlines()[0])  # fmt: skip
-    parser.add_argument("--data-dir", default="../shared/data", help="the shared data folder")
-    parser.add_argument("--decay", type=float, default=None,
-                        help="body_frame decay time constant, seconds (0: none; default "
-                        "per skeleton: 4 s for humans, 1 s for animals)")  # fmt: skip
-    parser.add_argument("--split", default="test", choices=["train", "test"])
-    parser.add_argument("--json", help="write the result as JSON")
-    args = parser.parse_args(argv)
-    result = run(Path(args.data_dir), args.decay, args.split)
-    print(format_table(result))
-    if args.json:
-        write_atomic(args.json, (json.dumps(result, indent=2) + "\n").encode())
-    return 0

@@ -31,10 +31,9 @@ from pathlib import Path
 import numpy as np
 
 from forecast import datasets, kinematics
-from forecast.checkpoint import DIGEST_KEY, CheckpointError, digest, read_json
 from forecast.datasets.windows import split_validation, validation_starts
-from forecast.errors import UserError
-from forecast.fileio import write_atomic
+from forecast.errors import CheckpointError, UserError
+from forecast.fileio import DIGEST_KEY, digest, read_json, write_atomic
 from forecast.forecaster import Forecaster, model_arrays
 
 BANDS_FILE = "bands.json"

@@ -1,4 +1,4 @@
-"""``hmrsim train``: fit a forecaster on a dataset's training split.
+"""Fitting a forecaster on a dataset's training split (``hmrsim train``).
 
 Paper defaults (docs/design.md section 4): Adam, learning rate 1e-3 decayed x0.9 every 10k
 iterations, batch 16, gradient-norm clip 5, 50 observed -> 10 predicted frames, the chain loss.
@@ -23,14 +23,11 @@ rank 0 alone validates, logs and writes the checkpoints.
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import dataclasses
 import json
 import math
 import time
-import tomllib
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -39,176 +36,26 @@ from tqdm import tqdm
 
 from forecast import datasets, distributed, models
 from forecast import threads as torch_threads
-from forecast.checkpoint import (
-    CheckpointError,
-    RunLock,
-    code_version,
-    load_tensors,
-    read_json,
-    save_tensors,
-    write_json,
-)
-from forecast.cli import positive_int
+from forecast.checkpoint import CheckpointError, RunLock, code_version, load_tensors, save_tensors
 from forecast.datasets.windows import (
-    SAMPLERS,
-    VALIDATION_SPLITS,
     Normalizer,
     TrainSampler,
     split_validation,
     validation_starts,
 )
 from forecast.errors import UserError
-from forecast.fileio import write_atomic
+from forecast.fileio import read_json, write_atomic, write_json
 from forecast.forecaster import model_arrays
 from forecast.losses import LOSSES, MotionLoss, bone_weights, free_joint_index
 from forecast.motion import Motion
+from forecast.rollout import Space
 from forecast.rootframe import ball_joint_columns, to_root_frame
+from forecast.train_config import RootFrame, TrainConfig, split_settings
 
-# Hidden sizes of the paper for HMR, per species.
-HMR_HIDDEN = {"fish": 800, "mouse": 100}
-ROOT_FRAMES = ("relative", "absolute")
 # Training windows on which zero-velocity's reference loss is measured (seeded, fixed).
 REFERENCE_WINDOWS = 1024
 # Normalisation statistics come from training windows starting every this many frames.
 NORMALIZER_STRIDE = 5
-
-
-@dataclass
-class TrainConfig:
-    dataset: str = "synthetic-mouse"
-    model: str = "hmr"
-    data_dir: str | None = None
-    actions: str = ""  # comma-separated: train on these actions only (CMU, H3.6M); "": all
-    iterations: int = 20000
-    batch_size: int = 16
-    lr: float = 1e-3
-    lr_decay: float = 0.9
-    lr_decay_every: int = 10000
-    clip: float = 5.0
-    observed: int = 50
-    horizon: int = 10
-    loss: str = "chain"
-    position_weight: float = 0.0
-    # Gaussian noise (std, in normalised units) on the observed frames of each training window:
-    # a model fed its own slightly-off forecasts for minutes must have seen off inputs.
-    input_noise: float = 0.0
-    # Forecasts longer than this many frames are made of chunks this long, each from the last
-    # `observed` frames (re-anchored, so the root-relative inputs stay in the trained range); 0:
-    # one pass. Recorded with the run; used by the Forecaster.
-    anchor_every: int = 0
-    seed: int = 0
-    sample_by: str = ""  # "": the dataset's default (Dataset.sample_by)
-    val_by: str = ""  # "": the dataset's default (Dataset.validation_by)
-    val_fraction: float = 0.1  # for val_by=tail only
-    val_every: int = 250
-    val_windows: int = 256
-    root: str = "relative"
-    checkpoint_every: int = 1000
-    threads: int = 0  # 0: the measured default for training (forecast.threads)
-
-    def __post_init__(self) -> None:
-        at_least_one = ("iterations", "batch_size", "lr_decay_every", "observed", "horizon",
-                        "val_every", "val_windows", "checkpoint_every")  # fmt: skip
-        for key in at_least_one:
-            if getattr(self, key) < 1:
-                raise UserError(f"setting {key}={getattr(self, key)}: must be at least 1")
-        positive = {"lr": self.lr, "clip": self.clip}
-        for key, value in positive.items():
-            if not (value > 0 and math.isfinite(value)):  # also catches NaN
-                raise UserError(f"setting {key}={value}: must be a positive number")
-        if self.seed < 0:
-            raise UserError(f"setting seed={self.seed}: must be >= 0")
-        if not 0 < self.lr_decay <= 1:
-            raise UserError(f"setting lr_decay={self.lr_decay}: must be in (0, 1]")
-        if not self.position_weight >= 0:
-            raise UserError(f"setting position_weight={self.position_weight}: must be >= 0")
-        if not (self.input_noise >= 0 and math.isfinite(self.input_noise)):
-            raise UserError(f"setting input_noise={self.input_noise}: must be >= 0")
-        if self.anchor_every < 0:
-            raise UserError(f"setting anchor_every={self.anchor_every}: must be >= 0 (0: never)")
-        if self.threads < 0:
-            raise UserError(f"setting threads={self.threads}: must be >= 0 (0: the default)")
-        if self.val_by and self.val_by not in VALIDATION_SPLITS:
-            raise UserError(
-                f"setting val_by={self.val_by}: choose one of {', '.join(VALIDATION_SPLITS)}"
-            )
-        if self.sample_by and self.sample_by not in SAMPLERS:
-            raise UserError(
-                f"setting sample_by={self.sample_by}: choose one of {', '.join(SAMPLERS)}"
-            )
-        if self.actions and not all(a.strip() for a in self.actions.split(",")):
-            raise UserError(f"setting actions={self.actions!r}: an empty action name")
-        if self.root not in ROOT_FRAMES:
-            raise UserError(f"setting root={self.root}: choose one of {', '.join(ROOT_FRAMES)}")
-
-
-TRAIN_KEYS = {f.name for f in dataclasses.fields(TrainConfig)}
-
-
-def _coerce(value, target_type):
-    if not isinstance(value, str):
-        # From a TOML file: already typed, and it must be the setting's type.
-        numeric = isinstance(value, int | float) and not isinstance(value, bool)
-        if target_type in (int, "int") and not (numeric and float(value).is_integer()):
-            raise ValueError
-        if target_type in (float, "float") and not numeric:
-            raise ValueError
-        if target_type in (str, "str") or (target_type == "str | None" and value is not None):
-            raise ValueError
-        return int(value) if target_type in (int, "int") else value
-    if target_type in (int, "int"):
-        return int(value)
-    if target_type in (float, "float"):
-        return float(value)
-    if value.lower() in ("none", "null", ""):
-        return None
-    return value
-
-
-def split_settings(settings: dict) -> tuple[TrainConfig, dict]:
-    """Train keys into a :class:`TrainConfig`; every other key is a model setting."""
-    train, model = {}, {}
-    types = {f.name: f.type for f in dataclasses.fields(TrainConfig)}
-    for key, value in settings.items():
-        if key in TRAIN_KEYS:
-            try:
-                train[key] = _coerce(value, types[key])
-            except ValueError:
-                expected = getattr(types[key], "__name__", str(types[key]))
-                raise UserError(f"setting {key}={value!r}: expected {expected}") from None
-        else:
-            model[key] = value
-    return TrainConfig(**train), model
-
-
-def parse_sets(items: list[str]) -> dict:
-    out = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise UserError(f"--set {item!r}: expected key=value")
-        out[key.strip()] = value.strip()
-    return out
-
-
-def read_config_file(path: str) -> dict:
-    p = Path(path)
-    if not p.is_file():
-        raise UserError(f"{p}: no such config file")
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except UnicodeDecodeError:
-        raise UserError(f"{p}: not a UTF-8 text file (TOML is UTF-8)") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise UserError(f"{p}: not valid TOML ({exc})") from None
-    flat = {}
-    for key, value in data.items():
-        # [train] and [model] tables are allowed for readability; keys are unique across them.
-        if isinstance(value, dict):
-            flat.update(value)
-        else:
-            flat[key] = value
-    return flat
 
 
 class Trainer:
@@ -236,10 +83,12 @@ class Trainer:
             )
         if not model_cls.trainable:
             raise UserError(f"model {config.model!r} has no parameters to train")
-        if config.model == "hmr" and "hidden" not in model_settings:
-            model_settings = {**model_settings, "hidden": HMR_HIDDEN.get(self.skeleton.name, 300)}
+        model_settings = {
+            **models.skeleton_defaults(config.model, self.skeleton.name),
+            **model_settings,
+        }
         self.space = model_cls.space
-        self.relative_root = self.space == "lie" and config.root == "relative"
+        self.relative_root = self.space == Space.LIE and config.root == RootFrame.RELATIVE
         self.ball_joints = ball_joint_columns(self.skeleton)
         arrays = [model_arrays(m, self.space) for m in motions]
         window = config.observed + config.horizon
@@ -288,7 +137,7 @@ class Trainer:
         c = self.config
         if c.loss not in LOSSES:
             raise UserError(f"unknown loss {c.loss!r}; choose one of {', '.join(LOSSES)}")
-        if self.space != "lie" or c.loss == "l2":
+        if self.space != Space.LIE or c.loss == "l2":
             return MotionLoss("l2")  # the chain loss is defined on Lie parameters only
         joint = free_joint_index(self.skeleton)[self.normalizer.used]
         return MotionLoss("chain", joint, bone_weights(self.skeleton))
@@ -358,7 +207,7 @@ class Trainer:
         """``last.pt``: weights, optimiser, scheduler, random state and the loop's state
         (iteration, sampler, best so far) in one file, so one rename replaces all of it."""
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        write_json(self.run_dir / "config.json", self._config_record())
+        write_json(self.run_dir / "config.json", self._config_record(), with_digest=True)
         state = {"iteration": self.iteration, "sampler": self.sampler.state_dict(),
                  "best": self.best}  # fmt: skip
         save_tensors(
@@ -443,7 +292,7 @@ class Trainer:
         if main:
             self.run_dir.mkdir(parents=True, exist_ok=True)
             # Written first, so best.pt is usable as soon as it exists.
-            write_json(self.run_dir / "config.json", self._config_record())
+            write_json(self.run_dir / "config.json", self._config_record(), with_digest=True)
         log_path = self.run_dir / "log.jsonl"
         if main:  # drop what a killed run logged past its checkpoint (all of it, if it had none)
             _keep_log_until(log_path, self.iteration if self.iteration else -1)
@@ -469,7 +318,7 @@ class Trainer:
                     if val < self.best["val_loss"]:
                         self.best = {"iteration": self.iteration, "val_loss": val, "val_se": se}
                         save_tensors(self.run_dir / "best.pt", {"model": self.model.state_dict()})
-                        write_json(self.run_dir / "best.json", self.best)
+                        write_json(self.run_dir / "best.json", self.best, with_digest=True)
                     record = {
                         "iteration": self.iteration,
                         "loss": float(np.mean(recent)),
@@ -616,102 +465,4 @@ def validation_loss(run_dir: str | Path, data_dir: str | None = None, which: str
     return trainer.validate()[0]
 
 
-# ---------------------------------------------------------------------- CLI
-
-
-def _handle(args: argparse.Namespace) -> int:
-    settings = read_config_file(args.config) if args.config else {}
-    settings.update(parse_sets(args.set or []))
-    settings["dataset"] = args.dataset
-    settings["model"] = args.model
-    if args.data_dir:
-        settings["data_dir"] = args.data_dir
-    result = train(
-        settings, args.out, resume=args.resume, progress=not args.quiet, nproc=args.nproc
-    )
-    best, v = result["best"], result["validation"]
-    print(
-        f"trained {args.model} on {args.dataset}: {result['iterations']} iterations "
-        f"({result['trained_iterations']} in this run, {result['seconds']:.1f} s); best "
-        f"validation loss {best['val_loss']:.5f} +- {best.get('val_se', float('nan')):.5f} at "
-        f"iteration {best['iteration']}; zero-velocity {v['zero_velocity_val_loss']:.5f} +- "
-        f"{v['zero_velocity_val_se']:.5f} on the {v['windows']} validation windows (held out "
-        f"by {v['by']}: {', '.join(v['held_out'])}), {v['zero_velocity_train_loss']:.5f} on "
-        f"training windows (ratio {v['zero_velocity_ratio']:.2f}); run in {args.out}"
-    )
-    return 0
-
-
-def _handle_curves(args: argparse.Namespace) -> int:
-    from forecast.plots import plot_validation
-
-    curves, held = {}, set()
-    for item in args.runs:
-        label, sep, folder = item.partition("=")
-        run = Path(folder if sep else item)
-        config = read_json(run / "config.json")
-        if "validation" not in config:
-            raise UserError(f"{run}: the run records no validation windows (an older run)")
-        records = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
-        curves[label if sep else config["model"]["name"]] = (records, config["validation"])
-        v = config["validation"]
-        held.add(f"{config['train']['dataset']}, {v['windows']} windows held out by {v['by']}")
-    if len(held) != 1:
-        raise UserError(f"runs validated on different windows: {'; '.join(sorted(held))}")
-    plot_validation(curves, held.pop(), Path(args.out))
-    print(f"wrote {args.out}")
-    return 0
-
-
-def register(subparsers: argparse._SubParsersAction) -> None:
-    c = subparsers.add_parser(
-        "curves",
-        help="plot training runs' validation loss beside zero-velocity's",
-        description="Validation loss (+- standard error) against iterations for runs validated "
-        "on the same windows, with zero-velocity's loss on them as a band (PNG).",
-    )
-    c.add_argument("--runs", nargs="+", required=True, metavar="RUN",
-                   help="run folders, or NAME=RUN_DIR")  # fmt: skip
-    c.add_argument("--out", required=True, help="PNG to write")
-    c.set_defaults(func=_handle_curves)
-    p = subparsers.add_parser(
-        "train",
-        help="train a forecaster on a dataset's training split",
-        description=(
-            "Train a forecasting model. Paper defaults: Adam 1e-3 x0.9 every 10k iterations, "
-            "batch 16, gradient clip 5, 50 observed -> 10 predicted frames, chain loss. "
-            "Validation windows (val_windows, 256) come from held-out training sequences "
-            "(val_by: subject, action or tail; default per dataset), reported beside "
-            "zero-velocity's; best.pt keeps the best. root=relative (default) shows Lie-space "
-            "models the root relative to the last observed frame."
-        ),
-        epilog=(
-            "examples:\n"
-            "  hmrsim train --dataset mouse --data-dir ../shared/data/animals --model hmr "
-            "--out runs/mouse_hmr\n"
-            "  hmrsim train --dataset cmu --model res_gru --set iterations=5000 "
-            "--out runs/cmu_gru\n"
-            "  hmrsim train --dataset cmu --model hmr --out runs/cmu_hmr --resume "
-            "--set iterations=20000\n"
-            f"settings for --set / --config: {', '.join(sorted(TRAIN_KEYS - {'dataset', 'model'}))}"
-            ", plus the model's own (e.g. hidden, steps, window for hmr)"
-        ),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    p.add_argument("--dataset", required=True, help="dataset name (see 'hmrsim data list')")
-    p.add_argument("--data-dir", help="folder with the dataset's files")
-    p.add_argument("--model", required=True, help=f"one of: {', '.join(models.available())}")
-    p.add_argument("--config", help="TOML file of settings")
-    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a setting")
-    p.add_argument("--out", required=True, help="run folder to write")
-    p.add_argument("--resume", action="store_true", help="continue the run in --out")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument(
-        "--nproc", type=positive_int, metavar="N",
-        help="train data-parallel on N processes of one thread each (torch.distributed, gloo), "
-        "each on its share of the batch: the same steps as one process",
-    )  # fmt: skip
-    p.set_defaults(func=_handle)
-
-
-__all__ = ["TrainConfig", "Trainer", "train", "validation_loss", "register"]
+__all__ = ["TrainConfig", "Trainer", "train", "validation_loss"]

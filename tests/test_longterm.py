@@ -10,7 +10,8 @@ import torch
 from forecast import kinematics, lie, models
 from forecast.errors import UserError
 from forecast.forecaster import Forecaster
-from forecast.train import TrainConfig, dataset_for
+from forecast.train import dataset_for
+from forecast.train_config import TrainConfig
 from sim import longterm, mjcf
 from sim.projection import joint_range_projection
 

@@ -7,7 +7,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from forecast import skeleton as skeletons
-from forecast.rollout import write_atomic
+from forecast.fileio import write_atomic
 from sim import reference as references
 from sim.mjcf.ranges import marginal_ranges
 from sim.mjcf.writer import build, compile_xml

@@ -6,36 +6,16 @@ import argparse
 from pathlib import Path
 
 from forecast import trajectory
-from forecast.cli import positive_int, seconds_arg
 from forecast.errors import UserError
-from forecast.train import parse_sets
 from sim import longterm
+from sim.cli.arguments import Subparsers, parse_sets, positive_int, seconds_arg
+
+NAME = "experiment"
 
 
-def _long_term(args: argparse.Namespace) -> int:
-    runs = {}
-    for item in args.runs or []:
-        name, sep, source = item.partition("=")
-        if not sep or not name or not source or "/" in name or name == "zero_velocity":
-            raise UserError(f"--runs {item!r}: expected LABEL=RUN_OR_CHECKPOINT (LABEL: a model "
-                            f"such as {longterm.MODELS[0]}, or a variant's name)")  # fmt: skip
-        runs[name] = source
-    actions = tuple(a for a in (args.action or "").split(",") if a)
-    setup = longterm.Setup(args.dataset, args.data_dir, actions, args.seconds, args.iterations,
-                           parse_sets(args.set or []), args.trajectory)  # fmt: skip
-    models = args.models or list(longterm.MODELS)
-    result = longterm.run(setup, Path(args.out), models, runs, project=args.project or (),
-                          workers=args.workers,
-                          video=not args.no_video, progress=not args.quiet)  # fmt: skip
-    print(longterm.format_table(result), end="")
-    print(f"wrote {args.out}/table.md, result.json, timeline.png"
-          + ("" if args.no_video else ", video.mp4"))  # fmt: skip
-    return 0
-
-
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: Subparsers) -> None:
     group = subparsers.add_parser(
-        "experiment",
+        NAME,
         help="run a whole experiment of the paper (long-term)",
         description="Experiments that train, forecast and score end to end.",
     )
@@ -70,8 +50,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="a run folder or shipped checkpoint to use, not training (LABEL: a "
                    "model, or a variant's name for an extra row)")  # fmt: skip
     p.add_argument("--project", nargs="+", metavar="LABEL",
-                   help="add a row LABEL+project: that model with the joint-range projection "
-                   "in the loop (sim/projection.py)")  # fmt: skip
+                   help="add a row LABEL+project: that model with the projection in the loop "
+                   "(out of self-contact, into the joint ranges; sim/projection.py)")  # fmt: skip
     p.add_argument("--iterations", type=positive_int, default=1500,
                    help="training iterations per model (default 1500)")  # fmt: skip
     p.add_argument("--set", action="append", metavar="KEY=VALUE",
@@ -86,4 +66,25 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--no-video", action="store_true", help="skip the side-by-side video")
     p.add_argument("--out", required=True, help="experiment folder to write")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
-    p.set_defaults(func=_long_term)
+    p.set_defaults(func=run_long_term)
+
+
+def run_long_term(args: argparse.Namespace) -> int:
+    runs = {}
+    for item in args.runs or []:
+        name, sep, source = item.partition("=")
+        if not sep or not name or not source or "/" in name or name == "zero_velocity":
+            raise UserError(f"--runs {item!r}: expected LABEL=RUN_OR_CHECKPOINT (LABEL: a model "
+                            f"such as {longterm.MODELS[0]}, or a variant's name)")  # fmt: skip
+        runs[name] = source
+    actions = tuple(a for a in (args.action or "").split(",") if a)
+    setup = longterm.Setup(args.dataset, args.data_dir, actions, args.seconds, args.iterations,
+                           parse_sets(args.set or []), args.trajectory)  # fmt: skip
+    models = args.models or list(longterm.MODELS)
+    result = longterm.run(setup, Path(args.out), models, runs, project=args.project or (),
+                          workers=args.workers,
+                          video=not args.no_video, progress=not args.quiet)  # fmt: skip
+    print(longterm.format_table(result), end="")
+    print(f"wrote {args.out}/table.md, result.json, timeline.png"
+          + ("" if args.no_video else ", video.mp4"))  # fmt: skip
+    return 0
