@@ -108,7 +108,8 @@ def validation_windows(
         space, observed = config["space"], int(train.get("observed", 50))
         horizon, seed = int(train["horizon"]), int(train["seed"])
         data_dir = data_dir if data_dir is not None else train.get("data_dir")
-        dataset = datasets.get(train["dataset"])
+        actions = tuple(a.strip() for a in str(train.get("actions") or "").split(",") if a)
+        dataset = datasets.get(train["dataset"], **({"actions": actions} if actions else {}))
         val_by = train.get("val_by") or dataset.validation_by
         recorded = list(config["validation"]["held_out"])
     except (KeyError, TypeError, ValueError) as exc:

@@ -261,8 +261,10 @@ def claims(table: dict[str, dict]) -> list[dict]:
         row("res_gru", "Res-GRU converges to a motionless pose after 5 sec", "freezing",
             freezes_by(10.0)),
         row("xyz", "XYZ suffers from bone length deformation", "bone_length", deforms),
-        row("hmr", "HMR is capable of producing natural pose predictions throughout the entire "
-            "forecast window", "score and timeline", natural),
+    ] + [
+        row(label, "HMR is capable of producing natural pose predictions throughout the entire "
+            f"forecast window ({label})", "score and timeline", natural)
+        for label in [m for m in table if m.split("+")[0].startswith("hmr")] or ["hmr"]
     ]  # fmt: skip
 
 
@@ -371,9 +373,7 @@ def run(
         "runs": {m: str(s) for m, s in sources.items()},
         "projected": list(project),
         "table": table,
-        "short_term_mae": short_term_mae(
-            setup, {k: e for k, e in entries.items() if k != "zero_velocity"}
-        ),
+        "short_term_mae": short_term_mae(setup, entries),
         "claims": [],
     }
     result["claims"] = claims(table)

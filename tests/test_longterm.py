@@ -134,7 +134,7 @@ def test_long_term_experiment_end_to_end(data_dir, tmp_path):
     assert set(result["table"]) == {"zero_velocity", "hmr", "hmr+project"}
     assert result["table"]["hmr"]["rollouts"] == 8
     assert len(result["table"]["hmr"]["timeline"]) == 2
-    assert set(result["short_term_mae"]) == {"hmr", "hmr+project"}
+    assert set(result["short_term_mae"]) == {"zero_velocity", "hmr", "hmr+project"}
     for name in ("table.md", "result.json", "timeline.png"):
         assert (tmp_path / name).stat().st_size > 0
     # A rerun keeps what is there: same rollouts, same scores.
