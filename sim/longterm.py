@@ -308,17 +308,21 @@ def plot_timelines(table: dict[str, dict], title: str, path: Path) -> Path:
 
     from forecast.plots import save_png
 
-    fig = Figure(figsize=(7.5, 3.6))
+    fig = Figure(figsize=(9.0, 3.8))
     ax = fig.subplots()
-    for name, t in table.items():
-        ax.plot(np.arange(len(t["timeline"])) + 0.5, t["timeline"], label=name)
+    colours = [f"C{i}" for i in range(10)] + ["black", "tab:olive"]
+    for i, (name, t) in enumerate(table.items()):
+        style = "--" if "+" in name else "-"  # projected rows dashed, over their model's colour
+        ax.plot(np.arange(len(t["timeline"])) + 0.5, t["timeline"], style, label=name,
+                color=colours[i % len(colours)], linewidth=1.6)  # fmt: skip
     ax.axhline(NATURAL, color="black", linestyle=":", linewidth=1)
     ax.set_ylim(0, 102)
     ax.set_xlabel("second of the forecast")
     ax.set_ylabel("naturalness (median over rollouts)")
     ax.set_title(title, fontsize=9)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, ncol=4, loc="lower left")
+    ax.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.01, 0.5))
+    fig.subplots_adjust(right=0.78)
     return save_png(fig, path)
 
 
