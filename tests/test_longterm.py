@@ -173,3 +173,16 @@ def test_contact_projection_pulls_crossed_thighs_apart(data_dir):
     assert after.max() < 0.25 * before.max()
     untouched = contact_projection(sk, allowance)(frame[None])
     np.testing.assert_array_equal(untouched, frame[None])  # a real frame comes back as it was
+
+
+def test_a_stream_of_a_re_anchored_run_equals_the_batch_path(data_dir):
+    from forecast import StreamingForecaster
+
+    fc = Forecaster.load("cmu_walking_hmr")
+    assert fc.anchor_every == 100
+    stream = StreamingForecaster(fc, seconds=2.0)  # 120 frames: two chunks
+    frames = _cmu_window(data_dir)
+    for i, frame in enumerate(frames):
+        result = stream.push(frame, i / fc.fps)
+    assert len(result.frames) == 120
+    np.testing.assert_allclose(result.frames, fc.forecast(stream.window, 120), rtol=0, atol=1e-9)
