@@ -146,6 +146,17 @@ def _parse_hierarchy(path: Path, lines: list[tuple[int, str]]) -> list[_Node]:
     return nodes
 
 
+def _header_value(path, number: int, line: str, name: str, shown: str, cast):
+    """The value of the MOTION header line ``name: value``, or one clear error naming it."""
+    key, _, value = line.partition(":")
+    try:
+        if key.strip().lower() != name.lower():
+            raise ValueError
+        return cast(value)
+    except ValueError:
+        raise DataError(f"{path}:{number}: expected '{name}: {shown}', got {line[:60]!r}") from None
+
+
 def read_bvh(path: str | Path) -> tuple[list[_Node], float, np.ndarray]:
     """The hierarchy nodes, the frame time and the ``(F, channels)`` motion of a BVH file."""
     path = Path(path)
@@ -162,20 +173,8 @@ def read_bvh(path: str | Path) -> tuple[list[_Node], float, np.ndarray]:
     if len(header) < 2:
         raise DataError(f"{path}: MOTION needs 'Frames:' and 'Frame Time:' lines")
     (n1, frames_line), (n2, time_line) = header
-    try:
-        key, _, value = frames_line.partition(":")
-        if key.strip().lower() != "frames":
-            raise ValueError
-        frames = int(value)
-    except ValueError:
-        raise DataError(f"{path}:{n1}: expected 'Frames: N', got {frames_line[:60]!r}") from None
-    try:
-        key, _, value = time_line.partition(":")
-        if key.strip().lower() != "frame time":
-            raise ValueError
-        frame_time = float(value)
-    except ValueError:
-        raise DataError(f"{path}:{n2}: expected 'Frame Time: t', got {time_line[:60]!r}") from None
+    frames = _header_value(path, n1, frames_line, "Frames", "N", int)
+    frame_time = _header_value(path, n2, time_line, "Frame Time", "t", float)
     if not (frame_time > 0 and np.isfinite(frame_time)):
         raise DataError(f"{path}:{n2}: Frame Time must be a positive number")
     body = lines[cut + 3 :]
