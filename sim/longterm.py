@@ -71,6 +71,11 @@ class Setup:
             raise UserError(f"long-term: dataset {self.dataset!r}; choose cmu, mouse or fish")
         if self.actions and self.dataset != "cmu":
             raise UserError(f"long-term: {self.dataset} has no actions; it trains on all of it")
+        known = datasets.get(self.dataset).actions if self.actions else ()
+        unknown = [a for a in self.actions if a not in known]
+        if unknown:
+            raise UserError(f"long-term: {', '.join(unknown)} not among cmu's actions "
+                            f"({', '.join(known)})")  # fmt: skip
 
     def windows(self) -> list:
         """The test windows the rollouts start from (the dataset's default protocol)."""
