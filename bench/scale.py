@@ -9,16 +9,19 @@ samples per second on 1 and 2 processes, measured in one run.
   which starts them). ``identical``: Ray's JSON lines are the 1-worker ones byte for byte (the
   2-worker lines are compared too).
 * Training: HMR at the mouse's paper size (hidden 100) on the seeded ``synthetic-mouse``, the
-  paper's batch of 16, ``iterations`` (30) iterations through ``hmrsim train --nproc 1`` and
-  ``--nproc 2``, one thread per process. Samples per second: windows trained on over the seconds
-  of rank 0's training loop (process start-up and data loading excluded; the final validation,
-  on 16 windows, and checkpoint included). ``equivalent``: the two runs' weights agree within
-  :data:`forecast.distributed.EQUIVALENCE_RTOL`.
+  paper's batch of 16, through ``hmrsim train --nproc 1`` and ``--nproc 2``, one thread per
+  process. Each run trains ``equivalence_iterations`` (30) iterations, after which
+  ``equivalent`` says whether the two runs' weights agree within
+  :data:`forecast.distributed.EQUIVALENCE_RTOL`, and is resumed for ``iterations`` (150) more.
+  Samples per second: windows trained on over the seconds of rank 0's resumed training loop
+  (process start-up, data loading and warm-up excluded; the final validation, on 16 windows, and
+  checkpoint included).
 
 The load average (1, 5, 15 minutes) before and after is recorded: on a shared machine a second
 worker waits for a core that another job holds, and the speed-ups shrink with the load.
 
-Use: ``hmrsim bench scale [--rollouts N] [--seconds S] [--iterations N] [--json OUT]``.
+Use: ``hmrsim bench scale [--rollouts N] [--seconds S] [--iterations N]
+[--equivalence-iterations K] [--json OUT]``.
 """
 
 from __future__ import annotations
@@ -125,30 +128,50 @@ def _same_weights(a: dict[str, torch.Tensor], b: dict[str, torch.Tensor]) -> boo
     )  # fmt: skip
 
 
-def training(folder: Path, iterations: int) -> dict:
-    """Samples per second on 1 and 2 processes of one thread, and whether they agree."""
-    settings = {**TRAIN, "iterations": iterations, "val_every": iterations,
-                "checkpoint_every": iterations}  # fmt: skip
-    rates = {}
+def training(folder: Path, iterations: int, equivalence_iterations: int) -> dict:
+    """Samples per second on 1 and 2 processes of one thread, and whether they agree.
+
+    Each run first trains ``equivalence_iterations`` iterations, whose weights are compared, and
+    is then resumed for ``iterations`` more, which are timed: the weights of two float orders
+    drift apart as training goes on (Adam's step has the size of the learning rate whatever the
+    gradient's), so equivalence is a check of the first steps, and throughput one of many."""
+    # Validated and saved at the end of each part only (a run's last iteration always is), so
+    # that rank 0's serial work stays out of the timed part but for its end.
+    total = equivalence_iterations + iterations
+    settings = {**TRAIN, "iterations": equivalence_iterations, "val_every": total,
+                "checkpoint_every": total}  # fmt: skip
+    rates, weights = {}, {}
     for nproc in (1, 2):
-        result = train(settings, folder / f"nproc{nproc}", progress=False, nproc=nproc)
+        run_dir = folder / f"nproc{nproc}"
+        train(settings, run_dir, progress=False, nproc=nproc)
+        weights[nproc] = _weights(run_dir)
+        result = train({"iterations": total}, run_dir, resume=True, progress=False, nproc=nproc)
         samples = result["trained_iterations"] * settings["batch_size"]
         rates[str(nproc)] = {"samples_per_s": samples / result["seconds"],
                              "seconds": result["seconds"]}  # fmt: skip
     return {
-        "config": settings,
+        "config": {
+            **settings,
+            "iterations": iterations,
+            "equivalence_iterations": equivalence_iterations,
+        },  # fmt: skip
         "nproc": rates,
-        "equivalent": _same_weights(_weights(folder / "nproc1"), _weights(folder / "nproc2")),
+        "equivalent": _same_weights(weights[1], weights[2]),
     }
 
 
-def run(rollouts: int = 96, seconds: float = 50.0, iterations: int = 30) -> dict:
+def run(
+    rollouts: int = 96,
+    seconds: float = 50.0,
+    iterations: int = 150,
+    equivalence_iterations: int = 30,
+) -> dict:
     load_before = os.getloadavg()
     with tempfile.TemporaryDirectory(prefix="hmrsim-scale-") as tmp:
         folder = Path(tmp)
         paths = make_rollouts(folder / "rollouts", rollouts, seconds)
         scores = score(paths, folder)
-        trained = training(folder, iterations)
+        trained = training(folder, iterations, equivalence_iterations)
     return {
         "cores": threads.CORES,
         "forecast_seconds": seconds,
@@ -181,5 +204,5 @@ def format_table(result: dict) -> str:
         f"{c['iterations']} iterations   samples/s  speed-up",
         f"  1 process, 1 thread               {n1:>10.1f}  {1:>8.2f}",
         f"  2 processes, 1 thread each        {n2:>10.1f}  {n2 / n1:>8.2f}",
-        f"  equivalent weights: {t['equivalent']}",
+        f"  equivalent weights after {c['equivalence_iterations']} iterations: {t['equivalent']}",
     ])  # fmt: skip

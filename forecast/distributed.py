@@ -69,12 +69,13 @@ class Shard:
             return model
         return torch.nn.parallel.DistributedDataParallel(model)
 
-    def global_loss(self, loss: torch.Tensor, batch_size: int) -> float:
-        """The global batch's mean loss from this rank's: every rank gets the same value, so a
-        diverged step stops all of them together instead of leaving some waiting for the rest."""
+    def global_mean(self, losses: list[float], batch_size: int) -> float:
+        """The mean over iterations of the global batch's loss, from this rank's mean ``losses``
+        of its share: one collective, which every rank takes at each log record."""
+        mean = sum(losses) / len(losses)
         if self.world == 1:
-            return float(loss.detach())
-        total = loss.detach().double() * self.loss_weight(batch_size) / self.world
+            return mean
+        total = torch.tensor(mean * self.loss_weight(batch_size) / self.world, dtype=torch.float64)
         torch.distributed.all_reduce(total)
         return float(total)
 

@@ -272,16 +272,18 @@ class Trainer:
         loss = self.loss(pred, fut)
         self.optimizer.zero_grad(set_to_none=True)
         (loss * self.shard.loss_weight(c.batch_size)).backward()
-        torch.nn.utils.clip_grad_norm_(self.model.parameters(), c.clip)
+        # The norm of the gradients DDP has averaged is the same on every rank, so a diverged
+        # step stops all of them together without a collective of its own.
+        norm = float(torch.nn.utils.clip_grad_norm_(self.model.parameters(), c.clip))
+        if not math.isfinite(norm):
+            raise UserError(
+                f"training diverged at iteration {self.iteration + 1}: the loss's gradient norm "
+                f"is {norm} (try a lower lr than {self.config.lr:g}); {self.run_dir} keeps the "
+                f"last checkpoint"
+            )
         self.optimizer.step()
         self.scheduler.step()
-        value = self.shard.global_loss(loss, c.batch_size)
-        if not math.isfinite(value):
-            raise UserError(
-                f"training diverged at iteration {self.iteration + 1}: the loss is {value} (try "
-                f"a lower lr than {self.config.lr:g}); {self.run_dir} keeps the last checkpoint"
-            )
-        return value
+        return float(loss.detach())
 
     def run(self, progress: bool = True) -> dict:
         c = self.config
@@ -310,10 +312,13 @@ class Trainer:
                 recent.append(self.step())
                 self.iteration += 1
                 bar.update(1)
+                done = self.iteration == c.iterations
+                logging = self.iteration % c.val_every == 0 or done
+                if logging:  # every rank takes part: the logged loss is the global batch's
+                    train_loss, recent = self.shard.global_mean(recent, c.batch_size), []
                 if not main:
                     continue  # rank 0's work: validation, the log, checkpoints
-                done = self.iteration == c.iterations
-                if self.iteration % c.val_every == 0 or done:
+                if logging:
                     val, se = self.validate()
                     if val < self.best["val_loss"]:
                         self.best = {"iteration": self.iteration, "val_loss": val, "val_se": se}
@@ -321,7 +326,7 @@ class Trainer:
                         write_json(self.run_dir / "best.json", self.best, with_digest=True)
                     record = {
                         "iteration": self.iteration,
-                        "loss": float(np.mean(recent)),
+                        "loss": train_loss,
                         "val_loss": val,
                         "val_se": se,
                         "lr": self.scheduler.get_last_lr()[0],
@@ -329,7 +334,6 @@ class Trainer:
                     }
                     log.write(json.dumps(record) + "\n")
                     log.flush()
-                    recent = []
                     bar.set_postfix(loss=f"{record['loss']:.4f}", val=f"{val:.4f}")
                 if self.iteration % c.checkpoint_every == 0 or done:
                     self.save()

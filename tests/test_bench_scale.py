@@ -9,7 +9,18 @@ from sim.cli import main
 
 def test_scale_benchmark_writes_the_schema(tmp_path, capsys) -> None:
     out = tmp_path / "scale.json"
-    argv = ["bench", "scale", "--rollouts", "3", "--seconds", "1", "--iterations", "1"]
+    argv = [
+        "bench",
+        "scale",
+        "--rollouts",
+        "3",
+        "--seconds",
+        "1",
+        "--iterations",
+        "1",
+        "--equivalence-iterations",
+        "1",
+    ]
     assert main([*argv, "--json", str(out)]) == 0
     result = json.loads(out.read_text())
     score, train = result["score"], result["train"]

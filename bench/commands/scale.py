@@ -18,12 +18,18 @@ def register(subparsers: Subparsers) -> None:
                    help="rollouts to score (default 96)")  # fmt: skip
     p.add_argument("--seconds", type=seconds_arg, default=50.0,
                    help="length of each forecast (default 50)")  # fmt: skip
-    p.add_argument("--iterations", type=positive_int, default=30,
-                   help="training iterations per process count (default 30)")  # fmt: skip
+    p.add_argument(
+        "--iterations",
+        type=positive_int,
+        default=150,
+        help="timed training iterations per process count (default 150)",
+    )
+    p.add_argument("--equivalence-iterations", type=positive_int, default=30, metavar="K",
+                   help="iterations after which the weights are compared (default 30)")  # fmt: skip
     p.add_argument("--json", help="write the result as JSON")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    result = scale.run(args.rollouts, args.seconds, args.iterations)
+    result = scale.run(args.rollouts, args.seconds, args.iterations, args.equivalence_iterations)
     return report(scale.format_table(result), result, args.json)
