@@ -281,6 +281,9 @@ class Forecaster:
                 track = _track_of_positions(obs, len(pred), self.fps, up, method, sk.size)
                 shift = track - pred[:, 0]
                 pred += (shift - np.outer(shift @ up, up))[:, None]
+                if trajectory.stands(sk):  # on the observed floor, as trajectory.grounded
+                    lowest = (obs @ up).min(axis=1), (pred @ up).min(axis=1)
+                    pred += np.outer(trajectory.ground_offsets(*lowest, self.fps), up)[:, None]
             flat = pred.reshape(len(pred), -1)
             return flat, np.concatenate([obs[:, 0], pred[:, 0]])
         if method != "model":
@@ -289,6 +292,8 @@ class Forecaster:
                                            size=sk.size,
                                            decay_seconds=trajectory.decay_for(sk))  # fmt: skip
             predicted = trajectory.apply(predicted, observed, track)
+            if trajectory.stands(sk):
+                predicted = trajectory.grounded(predicted, observed, sk, up, self.fps)
         return predicted, trajectory.world_root(observed, predicted)
 
 

@@ -22,8 +22,18 @@ track and heading are forecast separately, by a kinematic extrapolation:
     The forecaster's own predicted root (its relative root composed with the last observed
     frame), unchanged.
 
-Only the horizontal travel and the heading are extrapolated: the root's height and its tilt and
-roll come from the pose forecast, which knows whether the body crouches or leans. The vertical is
+Only the horizontal travel and the heading are extrapolated: the root's tilt and roll come from
+the pose forecast, which knows whether the body crouches or leans. So does the height of an
+animal's root (a fish swims in three dimensions, a mouse rears). A body that stands (the humans,
+:func:`stands`) is instead kept on the floor of its observation (:func:`grounded`): a pose
+forecast's own height is its root-relative vertical travel, and composed over the re-anchored
+chunks of a long forecast it drifts (the long-term walking HMR's lowest point left the floor by
+up to 1.4 body sizes within 50 s on the shipped walk). So where a forecast frame's lowest joint,
+averaged over about a stride (:data:`GROUND_SECONDS`), leaves the heights the observed frames'
+lowest joint took, the frame is raised or lowered back to their edge; elsewhere, and within a
+stride, the height is the forecast's own (a held pose and the real future are left as they are).
+A grounded forecast cannot jump or climb, and its floating and ground penetration judge only its
+strides; foot skating stays a test of the root's travel against the feet. The vertical is
 ``up`` (:func:`up_axis`): +y for human skeletons (their data are y-up), +z for the animal
 tracks.
 """
@@ -33,6 +43,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.ndimage import uniform_filter1d
 
 from forecast import kinematics, lie
 from forecast.errors import UserError
@@ -48,6 +59,9 @@ FIT_SECONDS = 0.8
 MIN_SPEED = 0.2  # skeleton sizes per second
 DECAY_SECONDS = 1.0
 DECAY_SECONDS_STANDING = 4.0
+# A standing body's lowest joint, averaged over this long (about a stride), stays within the
+# heights it took over the observation (grounded).
+GROUND_SECONDS = 1.0
 
 
 @dataclass(frozen=True)
@@ -79,10 +93,14 @@ def up_axis(skeleton: Skeleton) -> np.ndarray:
     return np.array([0.0, 0.0, 1.0])
 
 
+def stands(skeleton: Skeleton) -> bool:
+    """Whether the skeleton's rest pose stands along +y (the humans)."""
+    return bool(up_axis(skeleton)[1] == 1.0)
+
+
 def decay_for(skeleton: Skeleton) -> float:
     """The ``body_frame`` decay time constant (seconds) for a skeleton (module docstring)."""
-    standing = up_axis(skeleton)[1] == 1.0
-    return DECAY_SECONDS_STANDING if standing else DECAY_SECONDS
+    return DECAY_SECONDS_STANDING if stands(skeleton) else DECAY_SECONDS
 
 
 def root_transforms(frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -169,6 +187,38 @@ def apply(predicted: np.ndarray, observed: np.ndarray, track: RootTrack) -> np.n
     p_new = track.positions - np.outer(track.positions @ up, up) + np.outer(p @ up, up)
     E = np.zeros((len(p), 4, 4))
     E[:, :3, :3], E[:, :3, 3], E[:, 3, 3] = R_new, p_new, 1.0
+    out = np.array(predicted, dtype=np.float64)
+    out[:, :6] = lie.se3_log(E)
+    return out
+
+
+def lowest_heights(free: np.ndarray, skeleton: Skeleton, up: np.ndarray) -> np.ndarray:
+    """``(T,)`` the height along ``up`` of each frame's lowest joint."""
+    return (kinematics.free_to_positions(np.asarray(free, np.float64), skeleton) @ up).min(axis=1)
+
+
+def ground_offsets(observed_lowest: np.ndarray, lowest: np.ndarray, fps: float) -> np.ndarray:
+    """``(T,)`` what to add to each forecast frame's height so that its lowest joint's height,
+    averaged over :data:`GROUND_SECONDS` about the frame, stays within the heights the observed
+    frames' lowest joint took: zero while it does (a held pose, real motion), the drift beyond
+    them otherwise; the forecast's own rise and fall within a stride stays."""
+    size = max(1, int(round(GROUND_SECONDS * fps)))
+    stride = uniform_filter1d(lowest, size, mode="nearest")
+    return np.clip(stride, observed_lowest.min(), observed_lowest.max()) - stride
+
+
+def grounded(
+    predicted: np.ndarray, observed: np.ndarray, skeleton: Skeleton, up: np.ndarray, fps: float
+) -> np.ndarray:
+    """``predicted`` free vectors with each frame's root moved along ``up`` by
+    :func:`ground_offsets` (module docstring)."""
+    offsets = ground_offsets(
+        lowest_heights(observed, skeleton, up), lowest_heights(predicted, skeleton, up), fps
+    )
+    R, p = root_transforms(predicted)
+    p = p + np.outer(offsets, up)
+    E = np.zeros((len(p), 4, 4))
+    E[:, :3, :3], E[:, :3, 3], E[:, 3, 3] = R, p, 1.0
     out = np.array(predicted, dtype=np.float64)
     out[:, :6] = lie.se3_log(E)
     return out

@@ -20,15 +20,18 @@ from forecast.errors import UserError
 from forecast.fileio import write_atomic, write_json
 from forecast.forecaster import Forecaster
 from forecast.limits import MAX_SECONDS
-from sim import plausibility
+from sim import plausibility, projection
 from sim.plots import plot_timeline
 from sim.report import PLAUSIBLE_SCORE
 from sim.video import DEFAULT_SIZE, render
 
+# species -> (recording, checkpoint prefix, models run with the projection in the loop). The
+# human forecasts 50 s of a walk, so it gets the long-term walking models (T = 100), and its HMR
+# the projection (README, "Long-term forecasts"); the animals' projection changes nothing.
 SPECIES = {
-    "human": ("cmu_walking.npz", "cmu"),
-    "fish": ("fish_s6.npz", "fish"),
-    "mouse": ("mouse_s2.npz", "mouse"),
+    "human": ("cmu_walking.npz", "cmu_walking", ("hmr",)),
+    "fish": ("fish_s6.npz", "fish", ()),
+    "mouse": ("mouse_s2.npz", "mouse", ()),
 }
 METHODS = ("hmr", "res_gru", "zero_velocity")
 
@@ -67,7 +70,7 @@ def run_species(
     progress: bool,
     threads: int | None = None,
 ) -> dict:
-    asset, prefix = SPECIES[species]
+    asset, prefix, projected = SPECIES[species]
     motion = load_path(shipped.data_path(asset))[0]
     result = {"recording": asset, "fps": motion.fps, "methods": {}}
     rollouts, reports = [], []
@@ -76,13 +79,17 @@ def run_species(
         observed = motion.free[: fc.observed]
         started = time.perf_counter()
         truth = motion.free[fc.observed :]
-        rollout = fc.predict(observed, seconds=seconds, ground_truth=truth, threads=threads)
+        project = projection.calibrated(fc.skeleton, fc.fps) if method in projected else None
+        rollout = fc.predict(observed, seconds=seconds, ground_truth=truth, threads=threads,
+                             project=project)  # fmt: skip
         forecast_s = time.perf_counter() - started
         path = rollout.save(out / f"{species}_{method}.npz")
         report = plausibility.score(rollout)
         report.save(out / f"{species}_{method}_score.json")
         plot = plot_timeline(report, out / f"{species}_{method}_score.png")
         result["methods"][method] = {
+            "checkpoint": None if method == "zero_velocity" else f"{prefix}_{method}",
+            "projected": project is not None,
             "rollout": path.name,
             "forecast_seconds": forecast_s,
             "naturalness": report.score,
@@ -111,18 +118,22 @@ def summary_markdown(report: dict) -> str:
         "timeline scores each second on its own, and its mean is higher wherever faults are "
         "confined to some seconds. Plausible for: seconds until the timeline first falls below "
         f"{PLAUSIBLE_SCORE:g}. Joint error: mean over the first second against the recording "
-        "(root frame fixed; the recording's unit).",
+        "(root frame fixed; the recording's unit). Checkpoint: the shipped one each forecast "
+        "comes from; '+ projection': run with the plausibility projection in the loop.",
         "",
-        "| species | method | naturalness | plausible for | timeline mean | joint error, first "
-        "second | video |",
-        "|---|---|---|---|---|---|---|",
+        "| species | method | checkpoint | naturalness | plausible for | timeline mean | joint "
+        "error, first second | video |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for species, r in report["species"].items():
         for method, m in r["methods"].items():
             err = m["joint_error_first_second"]
             err_text = "n/a" if err is None else f"{err:.1f}"
+            checkpoint = m.get("checkpoint") or "-"
+            if m.get("projected"):
+                checkpoint += " + projection"
             lines.append(
-                f"| {species} | {method} | {m['naturalness']:.1f} | "
+                f"| {species} | {method} | {checkpoint} | {m['naturalness']:.1f} | "
                 f"{_seconds(m['plausible_seconds'])} | {_value(m['timeline_mean'])} | "
                 f"{err_text} | {r['video']} |"
             )

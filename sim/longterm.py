@@ -29,8 +29,7 @@ from forecast.errors import UserError
 from forecast.fileio import write_atomic
 from forecast.forecaster import Forecaster, Projection
 from sim import batch
-from sim.plausibility import shipped_stats
-from sim.projection import in_the_loop
+from sim.projection import calibrated
 
 MODELS = ("hmr", "res_gru", "erd", "lstm3lr", "xyz", "dct_mlp")
 # Sizes of the long-term runs: the shipped short-term sizes for HMR and Res-GRU; 256 units for
@@ -345,7 +344,7 @@ def run(
     """The whole protocol into ``out``: trains each of ``models`` that ``runs`` (label -> run
     folder or shipped checkpoint; labels may name variants, e.g. ``hmr_noise``) does not give;
     adds a ``LABEL+project`` row for each label in ``project``, that model with the projection
-    in the loop (:func:`sim.projection.in_the_loop`: contacts, then joint ranges); rolls out,
+    in the loop (:func:`sim.projection.calibrated`: contacts, then joint ranges); rolls out,
     scores, and writes ``table.md``, ``result.json``, ``timeline.png`` and ``video.mp4``."""
     out = Path(out)
     given = dict(runs or {})
@@ -362,8 +361,7 @@ def run(
             f"--project {', '.join(unknown)}: not among the rows ({', '.join(entries)})"
         )
     if project:
-        stats = shipped_stats(skeleton, ws.fps)
-        projection = in_the_loop(skeleton, None if stats is None else stats.pair_allowance)
+        projection = calibrated(skeleton, ws.fps)
         for label in project:
             entries[f"{label}+project"] = Entry(entries[label].forecaster, projection)
     paths = make_rollouts(setup, entries, out, progress)

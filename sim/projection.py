@@ -28,6 +28,7 @@ from forecast.rootframe import nearest_equivalent
 from forecast.skeleton import Skeleton
 from sim import drive, mjcf
 from sim.mjcf.ranges import swing_twist
+from sim.plausibility import shipped_stats
 
 Projection = Callable[[np.ndarray], np.ndarray]
 
@@ -204,6 +205,13 @@ def contact_projection(
         return jmap.free(full, out_omega).reshape(shape)
 
     return project
+
+
+def calibrated(skeleton: Skeleton, fps: float) -> Projection:
+    """:func:`in_the_loop` with the contact allowances of the shipped statistics of real motion
+    for ``skeleton`` at ``fps`` (the ones the score counts with; none where none ship)."""
+    stats = shipped_stats(skeleton, fps)
+    return in_the_loop(skeleton, None if stats is None else stats.pair_allowance)
 
 
 def in_the_loop(skeleton: Skeleton, allowance: np.ndarray | None = None) -> Projection:

@@ -157,3 +157,35 @@ def test_cli_predict_trajectory_option(tmp_path, run_cli):
             str(out),
         )
     assert exc.value.code == 2
+
+
+def test_ground_offsets_remove_drift_and_keep_strides():
+    fps = 60.0
+    t = np.arange(600) / fps
+    stride = 20.0 * np.abs(np.sin(np.pi * t))  # the lowest joint's rise and fall, 1 s a stride
+    observed = stride[:60]
+    # Inside the observed heights: nothing moves (a held pose, the real future).
+    assert np.array_equal(trajectory.ground_offsets(observed, stride[60:], fps), np.zeros(540))
+    # A forecast sinking 1 unit a frame comes back to the observed span, its strides kept.
+    drifting = stride[60:] - np.arange(540)
+    grounded = drifting + trajectory.ground_offsets(observed, drifting, fps)
+    mean = np.convolve(grounded, np.ones(60) / 60, mode="valid")  # (the offsets vary a little
+    # over a stride, so its mean is the clipped one only to a fraction of the span)
+    assert mean.min() >= observed.min() - 1.0 and mean.max() <= observed.max() + 1.0
+    assert np.allclose(np.diff(grounded[100:160]), np.diff(stride[160:220]), atol=1.0)
+
+
+def test_a_long_human_forecast_keeps_its_lowest_joint_on_the_observed_floor():
+    motion = load_path(data_path("cmu_walking.npz"))[0]
+    fc = Forecaster.load("cmu_walking_hmr")
+    r = fc.predict(motion.free[:50], seconds=30)
+    own = fc.predict(motion.free[:50], seconds=30, root="model")
+    up = trajectory.up_axis(r.skeleton)
+    observed = trajectory.lowest_heights(r.observed, r.skeleton, up)
+    lowest = {k: trajectory.lowest_heights(x.predicted, r.skeleton, up) for k, x in
+              (("grounded", r), ("own", own))}  # fmt: skip
+    span = np.ptp(observed)
+    # Its own height drifts far off the floor; grounded, each second stays within the span.
+    assert np.abs(lowest["own"] - observed.mean()).max() > 10 * span
+    per_second = lowest["grounded"][: 30 * 60].reshape(30, 60).mean(axis=1)
+    assert np.all(np.abs(per_second - observed.mean()) < span)

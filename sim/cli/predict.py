@@ -112,8 +112,6 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _projection(fc: Forecaster):
-    from sim.plausibility import shipped_stats
-    from sim.projection import in_the_loop
+    from sim.projection import calibrated
 
-    stats = shipped_stats(fc.skeleton, fc.fps)
-    return in_the_loop(fc.skeleton, None if stats is None else stats.pair_allowance)
+    return calibrated(fc.skeleton, fc.fps)
