@@ -29,10 +29,11 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
-from forecast.datasets import animals, cmu, h36m
+from forecast.datasets import animals
 from forecast.datasets.animals import AnimalDataset, Fish, Mouse
 from forecast.datasets.asfamc import load_asfamc
 from forecast.datasets.base import (
+    Benchmark,
     Dataset,
     MissingDataWarning,
     Protocol,
@@ -144,10 +145,8 @@ def load_path(path: str | Path, dataset: str | None = None, **options) -> list[M
 
 
 def _single_text_file(ds: Dataset, path: Path) -> Motion:
-    if isinstance(ds, H36M):
-        return h36m.load_file(path)
-    if isinstance(ds, CMU):
-        return cmu.load_file(path)
+    if isinstance(ds, Benchmark):
+        return ds.load_sequence(path)
     assert isinstance(ds, AnimalDataset)
     tracks = animals.read_tracks(path, ds.joints)
     if ds.smooth:
@@ -163,6 +162,7 @@ __all__ = [
     "H36M",
     "ASFAMCDataset",
     "BVHDataset",
+    "Benchmark",
     "Dataset",
     "FileDataset",
     "Fish",

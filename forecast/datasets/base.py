@@ -379,6 +379,55 @@ def progress_bar(items: Sequence, desc: str, progress: bool | None) -> tqdm:
     return tqdm(items, desc=desc, unit="file", disable=disable, leave=False)
 
 
+class Benchmark(Dataset):
+    """A published benchmark: named actions on a built-in skeleton, one text file per sequence,
+    in a folder that ``data_dir`` is or that stands below it under one of ``folder_names``.
+
+    Subclasses set ``all_actions`` and ``folder_names`` and implement :meth:`is_root`,
+    :meth:`split_paths` and :meth:`load_sequence`."""
+
+    all_actions: tuple[str, ...] = ()
+    folder_names: tuple[str, ...] = ()
+
+    def __init__(self, actions: tuple[str, ...] | None = None) -> None:
+        self.actions = tuple(self.all_actions if actions is None else actions)
+
+    @abstractmethod
+    def is_root(self, folder: Path) -> bool:
+        """Whether ``folder`` holds the benchmark's files."""
+
+    @abstractmethod
+    def split_paths(self, root: Path, split: str) -> list[Path]:
+        """The split's files in order: the standard ones, present or not, and any others."""
+
+    @abstractmethod
+    def load_sequence(self, path: Path) -> Motion:
+        """One file of the benchmark."""
+
+    def root(self, data_dir: str | Path | None) -> Path:
+        """The folder holding the files (``data_dir`` or one of ``folder_names`` below it)."""
+        root = find_root(data_dir, self.is_root, self.folder_names)
+        if root is None:
+            raise self.missing_folder(Path(data_dir) if data_dir is not None else None)
+        return root
+
+    def load_split(
+        self, data_dir: str | Path | None, split: str, *, progress: bool | None = None
+    ) -> Split:
+        """The :meth:`split_paths` that are there; absent ones are listed in ``missing``."""
+        self.check_split(split)
+        paths = self.split_paths(self.root(data_dir), split)
+        out = Split([])
+        for path in progress_bar(paths, f"{self.name} {split}", progress):
+            if path.is_file():
+                motion = self.load_sequence(path)
+                motion.meta["split"] = split
+                out.motions.append(motion)
+            else:
+                out.missing.append(f"{path}: file not found")
+        return out
+
+
 # ---------------------------------------------------------------------- numeric text files
 
 

@@ -45,16 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from forecast import skeleton as skeletons
-from forecast.datasets.base import (
-    Dataset,
-    Protocol,
-    Split,
-    WindowSet,
-    find_root,
-    make_window,
-    progress_bar,
-    read_numeric,
-)
+from forecast.datasets.base import Benchmark, Protocol, WindowSet, make_window, read_numeric
 from forecast.errors import DataError
 from forecast.motion import Motion
 from forecast.skeleton import Skeleton
@@ -105,7 +96,7 @@ def load_file(path: str | Path, *, downsample: int = DOWNSAMPLE) -> Motion:
     )  # fmt: skip
 
 
-class CMU(Dataset):
+class CMU(Benchmark):
     name = "cmu"
     description = "CMU-Mocap exp-map benchmark (Li et al. 2018), 60 fps, 38-joint skeleton"
     fps = RAW_FPS / DOWNSAMPLE
@@ -127,58 +118,32 @@ class CMU(Dataset):
         "Get the benchmark's train/ and test/ folders from the repositories of LTD "
         "(wei-mao-2019/LearnTrajDep) or DMGNN (limaosen0/DMGNN, data/cmu)."
     )
-
-    def __init__(self, actions: tuple[str, ...] = ACTIONS) -> None:
-        self.actions = tuple(actions)
+    all_actions = ACTIONS
+    folder_names = ("cmu_mocap_expmap", "cmu_mocap", "cmu")
 
     @property
     def skeleton(self) -> Skeleton:
         return cmu_skeleton()
 
-    def root(self, data_dir: str | Path | None) -> Path:
-        """The folder holding ``train/`` and ``test/`` (``data_dir`` or one named below it)."""
+    def is_root(self, folder: Path) -> bool:
+        return (folder / "train").is_dir() or (folder / "test").is_dir()
 
-        def marker(p: Path) -> bool:
-            return (p / "train").is_dir() or (p / "test").is_dir()
-
-        root = find_root(data_dir, marker, ("cmu_mocap_expmap", "cmu_mocap", "cmu"))
-        if root is None:
-            raise self.missing_folder(Path(data_dir) if data_dir is not None else None)
-        return root
-
-    def files(self, root: Path, split: str) -> tuple[list[Path], list[str]]:
-        """The split's files in order, and the standard ones that are absent."""
-        base = root / split
+    def split_paths(self, root: Path, split: str) -> list[Path]:
+        """Per action the standard files, then the present ones numbered beyond them."""
         count = TRAIN_FILES if split == "train" else TEST_FILES
-        found, missing = [], []
+        paths = []
         for action in self.actions:
-            folder = base / action
-            standard = [folder / f"{action}_{i}.txt" for i in range(1, count + 1)]
-            extra = []
+            folder = root / split / action
+            paths.extend(folder / f"{action}_{i}.txt" for i in range(1, count + 1))
             if folder.is_dir():
                 pat = re.compile(rf"{re.escape(action)}_(\d+)\.txt")
                 numbered = [(int(m.group(1)), p) for p in folder.iterdir()
                             if (m := pat.fullmatch(p.name))]  # fmt: skip
-                extra = [p for i, p in sorted(numbered) if i > count]
-            for p in standard:
-                if p.is_file():
-                    found.append(p)
-                else:
-                    missing.append(f"{p}: file not found")
-            found.extend(extra)
-        return found, missing
+                paths.extend(p for i, p in sorted(numbered) if i > count)
+        return paths
 
-    def load_split(
-        self, data_dir: str | Path | None, split: str, *, progress: bool | None = None
-    ) -> Split:
-        self.check_split(split)
-        files, missing = self.files(self.root(data_dir), split)
-        out = Split([], missing)
-        for path in progress_bar(files, f"cmu {split}", progress):
-            motion = load_file(path)
-            motion.meta["split"] = split
-            out.motions.append(motion)
-        return out
+    def load_sequence(self, path: Path) -> Motion:
+        return load_file(path)
 
     def _protocol_windows(self, ws: WindowSet, motions: list[Motion]) -> None:
         for m in motions:

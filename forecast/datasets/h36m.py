@@ -39,16 +39,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from forecast import skeleton as skeletons
-from forecast.datasets.base import (
-    Dataset,
-    Protocol,
-    Split,
-    WindowSet,
-    find_root,
-    make_window,
-    progress_bar,
-    read_numeric,
-)
+from forecast.datasets.base import Benchmark, Protocol, WindowSet, make_window, read_numeric
 from forecast.errors import DataError
 from forecast.motion import Motion
 from forecast.skeleton import Skeleton
@@ -117,7 +108,7 @@ def load_file(path: str | Path, *, downsample: int = 2) -> Motion:
     )  # fmt: skip
 
 
-class H36M(Dataset):
+class H36M(Benchmark):
     name = "h36m"
     description = "Human3.6M exp-maps (Martinez et al. 2017 layout), 25 fps, 32-joint skeleton"
     fps = 25.0
@@ -143,45 +134,25 @@ class H36M(Dataset):
         "Human3.6M cannot be redistributed: download the exp-map files (S1..S11/<action>_<1|2>"
         ".txt) via una-dinosauria/human-motion-prediction or vision.imar.ro/human3.6m."
     )
-
-    def __init__(self, actions: tuple[str, ...] = ACTIONS) -> None:
-        self.actions = tuple(actions)
+    all_actions = ACTIONS
+    folder_names = ("h3.6m/dataset", "dataset", "h3.6m", "h36m")
 
     @property
     def skeleton(self) -> Skeleton:
         return skeletons.get("h36m")
 
-    def root(self, data_dir: str | Path | None) -> Path:
-        """The folder holding ``S1 .. S11`` (``data_dir`` or one named below it)."""
+    def is_root(self, folder: Path) -> bool:
+        return any((folder / f"S{k}").is_dir() for k in TRAIN_SUBJECTS + TEST_SUBJECTS)
 
-        def marker(p: Path) -> bool:
-            return any((p / f"S{k}").is_dir() for k in TRAIN_SUBJECTS + TEST_SUBJECTS)
-
-        root = find_root(data_dir, marker, ("h3.6m/dataset", "dataset", "h3.6m", "h36m"))
-        if root is None:
-            raise self.missing_folder(Path(data_dir) if data_dir is not None else None)
-        return root
-
-    def load_split(
-        self, data_dir: str | Path | None, split: str, *, progress: bool | None = None
-    ) -> Split:
-        """Every ``S<k>/<action>_<1|2>.txt`` of the split; absent ones are listed in
-        ``missing`` (and skipped)."""
-        self.check_split(split)
-        root = self.root(data_dir)
+    def split_paths(self, root: Path, split: str) -> list[Path]:
+        """Every ``S<k>/<action>_<1|2>.txt`` of the split."""
         subjects = TRAIN_SUBJECTS if split == "train" else TEST_SUBJECTS
-        wanted = [
+        return [
             root / f"S{k}" / f"{a}_{s}.txt" for k in subjects for a in self.actions for s in (1, 2)
         ]
-        out = Split([])
-        for path in progress_bar(wanted, f"h36m {split}", progress):
-            if path.is_file():
-                motion = load_file(path)
-                motion.meta["split"] = split
-                out.motions.append(motion)
-            else:
-                out.missing.append(f"{path}: file not found")
-        return out
+
+    def load_sequence(self, path: Path) -> Motion:
+        return load_file(path)
 
     def _protocol_windows(self, ws: WindowSet, motions: list[Motion]) -> None:
         rounds = {"srnn8": 4, "w256": 128}[ws.protocol]

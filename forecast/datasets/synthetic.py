@@ -294,14 +294,30 @@ def _generate(kind: str, seed: int, frames: int) -> np.ndarray:
     return data
 
 
+def _protocols(predicted: int, starts: tuple[int, ...]) -> dict[str, Protocol]:
+    listed = ", ".join(map(str, starts[:3])) + ", ..., " + str(starts[-1])
+    return {
+        "paper": Protocol(
+            "paper", f"8 windows per test sequence at frames {listed}, 50 -> {predicted}", predicted
+        ),  # fmt: skip
+        "all": Protocol("all", "every valid start (stride 1)", predicted),
+    }
+
+
 class SyntheticDataset(Dataset):
     """Procedural motion; ``data_dir`` is ignored (module docstring)."""
 
     kind: str = ""
     skeleton_name: str = ""
-    starts: tuple[int, ...] = _FISH_STARTS
+    fps = 25.0  # the fish override it
+    starts: tuple[int, ...] = _FISH_STARTS  # the paper protocol's window starts (1-based)
+    predicted: int = 100  # the frames its windows score
     needs_data = False
     default_protocol = "paper"
+
+    def __init_subclass__(cls, **kwargs: object) -> None:
+        super().__init_subclass__(**kwargs)
+        cls.protocols = _protocols(cls.predicted, cls.starts)
 
     def __init__(
         self,
@@ -364,22 +380,10 @@ class SyntheticDataset(Dataset):
                 make_window(ws, self.action, m, s - 1 + 50, f"{m.name} window at frame {s}")
 
 
-def _protocols(predicted: int, starts: tuple[int, ...]) -> dict[str, Protocol]:
-    listed = ", ".join(map(str, starts[:3])) + ", ..., " + str(starts[-1])
-    return {
-        "paper": Protocol(
-            "paper", f"8 windows per test sequence at frames {listed}, 50 -> {predicted}", predicted
-        ),  # fmt: skip
-        "all": Protocol("all", "every valid start (stride 1)", predicted),
-    }
-
-
 class SyntheticHuman(SyntheticDataset):
     name = "synthetic-human"
     description = "procedural walking (speed, cadence and heading vary) on the h36m skeleton"
-    fps = 25.0
     kind, skeleton_name, action = "human", "h36m", "walking"
-    protocols = _protocols(100, _FISH_STARTS)
 
 
 class SyntheticFish(SyntheticDataset):
@@ -387,13 +391,10 @@ class SyntheticFish(SyntheticDataset):
     description = "procedural swimming (body wave in bouts and glides, turns) on the fish chain"
     fps = 50.0
     kind, skeleton_name, action = "fish", "fish", "swimming"
-    protocols = _protocols(100, _FISH_STARTS)
 
 
 class SyntheticMouse(SyntheticDataset):
     name = "synthetic-mouse"
     description = "procedural locomotion (walks, pauses, turns, rearing) on the mouse chain"
-    fps = 25.0
     kind, skeleton_name, action = "mouse", "mouse", "locomotion"
-    starts = _MOUSE_STARTS
-    protocols = _protocols(75, _MOUSE_STARTS)
+    starts, predicted = _MOUSE_STARTS, 75
