@@ -9,7 +9,7 @@ import json
 import numpy as np
 import pytest
 
-from forecast import datasets, kinematics, poses
+from forecast import datasets, kinematics, poses, retarget
 from forecast import skeleton as skeletons
 from forecast.datasets import asfamc, bvh, npz
 from forecast.errors import DataError
@@ -223,21 +223,12 @@ def test_asfamc_reproduces_the_acclaim_forward_kinematics(data_dir, cmu_trial):
         np.testing.assert_allclose(P[:, j], want, atol=1e-8, err_msg=name)
 
 
-# BVH joint -> ASF bone (the BVH joint carrying that bone's rotation)
-BVH_TO_ASF = {
-    "Hips": "root", "LHipJoint": "lhipjoint", "LeftUpLeg": "lfemur", "LeftLeg": "ltibia",
-    "LeftFoot": "lfoot", "LeftToeBase": "ltoes", "LeftToeBase_end": "ltoes_end",
-    "RHipJoint": "rhipjoint", "RightUpLeg": "rfemur", "RightLeg": "rtibia", "RightFoot": "rfoot",
-    "RightToeBase": "rtoes", "RightToeBase_end": "rtoes_end", "LowerBack": "lowerback",
-    "Spine": "upperback", "Spine1": "thorax", "Neck": "lowerneck", "Neck1": "upperneck",
-    "Head": "head", "Head_end": "head_end", "LeftShoulder": "lclavicle", "LeftArm": "lhumerus",
-    "LeftForeArm": "lradius", "LeftHand": "lwrist", "LeftFingerBase": "lhand",
-    "LFingers": "lfingers", "LFingers_end": "lfingers_end", "LThumb": "lthumb",
-    "LThumb_end": "lthumb_end", "RightShoulder": "rclavicle", "RightArm": "rhumerus",
-    "RightForeArm": "rradius", "RightHand": "rwrist", "RightFingerBase": "rhand",
-    "RFingers": "rfingers", "RFingers_end": "rfingers_end", "RThumb": "rthumb",
-    "RThumb_end": "rthumb_end",
-}  # fmt: skip
+# The ASF joints below the bones the CMU BVH conversion drops: root, legs, spine to the thorax.
+LOWER_BODY = {"root", "lowerback", "upperback", "thorax"} | {
+    side + bone
+    for side in "lr"
+    for bone in ("hipjoint", "femur", "tibia", "foot", "toes", "toes_end")
+}
 
 
 def _global_rotations(m: Motion) -> np.ndarray:
@@ -261,11 +252,15 @@ def _global_rotations(m: Motion) -> np.ndarray:
 def test_bvh_and_asfamc_of_one_trial_agree(data_dir, cmu_trial):
     a, b = cmu_trial
     assert (a.num_frames, b.num_frames) == (2751, 2752)
-    ia = [a.skeleton.joint_index(v) for v in BVH_TO_ASF.values()]
-    ib = [b.skeleton.joint_index(k) for k in BVH_TO_ASF]
+    # ASF joint -> the BVH joint carrying that bone's rotation, by the retargeting's names.
+    scheme, match = retarget.correspondence(b.skeleton, a.skeleton)
+    assert scheme == "fairmotion" and len(match) == 38
+    ia, ib = list(match), list(match.values())
+    names = [a.skeleton.joint_names[j] for j in ia]
     PA = kinematics.expmap_to_positions(a.expmap, a.skeleton)[:, ia]
     PB = kinematics.expmap_to_positions(b.expmap, b.skeleton)[:, ib]
-    lower = list(range(16))  # root, legs, lower back to the thorax (the first 16 listed)
+    lower = [i for i, name in enumerate(names) if name in LOWER_BODY]
+    assert len(lower) == 16
     # Alignment: BVH frame 0 is an extra rest pose; BVH frame i + 1 is AMC frame i.
     errors = {}
     for shift in range(-2, 3):  # BVH frame = AMC frame + shift
@@ -286,10 +281,9 @@ def test_bvh_and_asfamc_of_one_trial_agree(data_dir, cmu_trial):
     # The CMU BVH conversion drops two ASF bones (thorax, 2.06 units, and the wrists): every
     # joint above them is off by exactly those posed bone vectors, to 0.01 mm.
     asf = asfamc.read_asf(data_dir / "cmu_asfamc" / "01.asf")
-    upper = list(BVH_TO_ASF)[16:]
-    for k_bvh in upper:
-        ka = BVH_TO_ASF[k_bvh]
-        jb = list(BVH_TO_ASF).index(k_bvh)
+    for jb, ka in enumerate(names):
+        if ka in LOWER_BODY:
+            continue
         shift = _posed(asf, GA_all, a, "thorax")
         for side in "lr":
             hand = {f"{side}hand", f"{side}fingers", f"{side}fingers_end", f"{side}thumb",
@@ -297,7 +291,7 @@ def test_bvh_and_asfamc_of_one_trial_agree(data_dir, cmu_trial):
             if ka in hand:
                 shift = shift + _posed(asf, GA_all, a, f"{side}wrist")
         gap = np.linalg.norm(PA[:, jb] - PB[:, jb] - shift, axis=-1).max()
-        assert gap < 0.01, (k_bvh, gap)
+        assert gap < 0.01, (ka, gap)
 
 
 def _posed(asf, G, motion, bone):
