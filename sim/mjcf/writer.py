@@ -152,27 +152,18 @@ def _model_spec(plan: Plan, exclusions: tuple[tuple[str, str], ...]) -> mujoco.M
     spec.option.gravity = _at_vec(-plan.gravity * up, max(plan.gravity, 1.0))
     spec.visual.global_.offwidth, spec.visual.global_.offheight = 1280, 720
     spec.visual.quality.shadowsize = 4096
-    tex = mujoco.mjtTexture
-    spec.add_texture(
-        name="skybox",
-        type=tex.mjTEXTURE_SKYBOX,
-        builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
-        rgb1=[0.4, 0.6, 0.8],
-        rgb2=[0, 0, 0],
-        width=512,
-        height=512,
-    )
-    spec.add_texture(
-        name="grid",
-        type=tex.mjTEXTURE_2D,
-        builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
-        rgb1=[0.1, 0.2, 0.3],
-        rgb2=[0.2, 0.3, 0.4],
-        width=512,
-        height=512,
-        mark=mujoco.mjtMark.mjMARK_EDGE,
-        markrgb=[0.2, 0.3, 0.4],
-    )
+    tex, builtin = mujoco.mjtTexture, mujoco.mjtBuiltin
+    # The sky's gradient, then the floor's checker with its edges marked.
+    for name, kind, pattern, rgb1, rgb2, marks in (
+        ("skybox", tex.mjTEXTURE_SKYBOX, builtin.mjBUILTIN_GRADIENT, [0.4, 0.6, 0.8], [0, 0, 0],
+         {}),
+        ("grid", tex.mjTEXTURE_2D, builtin.mjBUILTIN_CHECKER, [0.1, 0.2, 0.3], [0.2, 0.3, 0.4],
+         {"mark": mujoco.mjtMark.mjMARK_EDGE, "markrgb": [0.2, 0.3, 0.4]}),
+    ):  # fmt: skip
+        spec.add_texture(
+            name=name, type=kind, builtin=pattern, rgb1=rgb1, rgb2=rgb2, width=512, height=512,
+            **marks,
+        )  # fmt: skip
     grid = spec.add_material(name="grid", texrepeat=[1, 1], texuniform=True, reflectance=0.2)
     grid.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "grid"
     spec.add_material(name="self", rgba=[0.7, 0.5, 0.3, 1])
