@@ -406,26 +406,26 @@ def test_npss_identical_is_zero_and_different_positive(rng):
     assert M.npss(x + rng.normal(size=x.shape), x) > 0.0
 
 
+def _tone(k: int, wave=np.sin, phase: float = 0.0, T: int = 16) -> np.ndarray:
+    """One sequence ``(1, T, 1)`` of a pure tone at FFT bin ``k``."""
+    t = np.arange(T)
+    return wave(2 * np.pi * k * t / T + phase).reshape(1, T, 1)
+
+
 def test_npss_two_sinusoids_hand_case():
     # gt: sin at bin 1, pred: sin at bin 3, T = 16. Full FFT, normalised power 1/2 at bins k and
     # T - k; the cumulative spectra differ by 1/2 over bins 1, 2 and 13, 14: EMD = 4 * 1/2 = 2.
-    T = 16
-    t = np.arange(T)
-    gt = np.sin(2 * np.pi * 1 * t / T).reshape(1, T, 1)
-    pred = np.sin(2 * np.pi * 3 * t / T).reshape(1, T, 1)
+    gt, pred = _tone(1), _tone(3)
     assert M.npss(pred, gt) == pytest.approx(2.0, abs=1e-12)
     assert M.npss(gt, pred) == pytest.approx(2.0, abs=1e-12)
     # in general |k1 - k2| for pure tones below Nyquist
-    pred5 = np.sin(2 * np.pi * 5 * t / T + 0.3).reshape(1, T, 1)
-    assert M.npss(pred5, gt) == pytest.approx(4.0, abs=1e-12)
+    assert M.npss(_tone(5, phase=0.3), gt) == pytest.approx(4.0, abs=1e-12)
 
 
 def test_npss_power_weighting_hand_case():
-    T = 16
-    t = np.arange(T)
-    tone = lambda k: np.cos(2 * np.pi * k * t / T)  # noqa: E731
-    gt = np.stack([tone(1), 2.0 * tone(2)], axis=-1)[None]  # powers in ratio 1 : 4
-    pred = np.stack([tone(3), 2.0 * tone(2)], axis=-1)[None]  # EMDs 2 and 0
+    tones = {k: _tone(k, np.cos) for k in (1, 2, 3)}
+    gt = np.concatenate([tones[1], 2.0 * tones[2]], axis=-1)  # powers in ratio 1 : 4
+    pred = np.concatenate([tones[3], 2.0 * tones[2]], axis=-1)  # EMDs 2 and 0
     assert M.npss(pred, gt) == pytest.approx((1 * 2.0 + 4 * 0.0) / 5, abs=1e-12)
     # cosines have real FFTs: the reference's real-part power agrees
     assert M.npss(pred, gt, reference_real_part=True) == pytest.approx(0.4, abs=1e-12)
@@ -450,10 +450,7 @@ def test_npss_matches_loop_reference(rng):
 def test_npss_reference_real_part_differs_on_phase_and_zero_gt_raises():
     # the same tone with another phase: identical |F|^2 spectra, but the reference's Re(F)^2
     # "spectrum" of a sine is rounding noise, so its NPSS is not 0
-    T = 16
-    t = np.arange(T)
-    gt = np.cos(2 * np.pi * 2 * t / T).reshape(1, T, 1)
-    pred = np.sin(2 * np.pi * 2 * t / T).reshape(1, T, 1)
+    gt, pred = _tone(2, np.cos), _tone(2)
     assert M.npss(pred, gt) == pytest.approx(0.0, abs=1e-12)
     assert M.npss(pred, gt, reference_real_part=True) > 0.1
     with pytest.raises(ValueError, match="gt: has no power"):
