@@ -177,12 +177,19 @@ class Skeleton:
         C.setflags(write=False)
         return C
 
+    def _in_parent_frames(self, values: np.ndarray) -> np.ndarray:
+        """A copy of ``values`` (a vector or matrix per joint) with every non-root joint's carried
+        from its exp-map frame into its parent's bone frame, ``align[parent].T @ values[j]``."""
+        out = np.array(values)
+        for j in range(1, self.num_joints):
+            out[j] = self.align[self.parents[j]].T @ values[j]
+        return out
+
     @cached_property
     def bone_t(self) -> np.ndarray:
         """``(J, 3)``: joint position in the parent's bone frame (root: its constant offset)."""
-        t = np.array(self.offsets)
+        t = self._in_parent_frames(self.offsets)
         for j in range(1, self.num_joints):
-            t[j] = self.align[self.parents[j]].T @ self.offsets[j]
             if self.axis_child[self.parents[j]] == j:
                 t[j] = (self.lengths[j], 0.0, 0.0)  # exact, not merely to rounding
         t.setflags(write=False)
@@ -191,9 +198,7 @@ class Skeleton:
     @cached_property
     def rest_rotation(self) -> np.ndarray:
         """``(J, 3, 3)``: relative rotation of each bone frame to its parent's at rest."""
-        R = np.array(self.align)
-        for j in range(1, self.num_joints):
-            R[j] = self.align[self.parents[j]].T @ self.align[j]
+        R = self._in_parent_frames(self.align)
         R.setflags(write=False)
         return R
 

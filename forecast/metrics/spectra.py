@@ -181,6 +181,24 @@ def _set_spectrum(
     return pooled / pooled.sum(axis=0, keepdims=True)
 
 
+def _set_spectra(
+    sets: tuple[np.ndarray, ...],
+    channels: np.ndarray | Sequence[int] | None,
+    eps: float,
+    remove_mean: bool,
+    onesided: bool,
+) -> list[np.ndarray] | None:
+    """The :func:`_set_spectrum` of each set over the same features: ``channels``, else those
+    that move in any of the sets; ``None`` when no feature is used."""
+    if channels is None:
+        use = np.logical_or.reduce([_varying(x) for x in sets])
+    else:
+        use = _resolve_channels("channels", channels, sets[0].shape[2])
+    if not np.any(use):
+        return None
+    return [_set_spectrum(x, use, eps, remove_mean, onesided) for x in sets]
+
+
 def _check_spectral_options(eps: float, x_shape: tuple[int, ...], name: str) -> None:
     if not (math.isfinite(eps) and eps > 0.0):
         raise ValueError(f"eps: must be a finite number > 0, got {eps}")
@@ -227,13 +245,10 @@ def ps_entropy(
     """
     x = check_array("x", x, ndim=3)
     _check_spectral_options(eps, x.shape, "x")
-    if channels is None:
-        use = _varying(x)
-    else:
-        use = _resolve_channels("channels", channels, x.shape[2])
-    if not np.any(use):
+    spectra = _set_spectra((x,), channels, eps, remove_mean, onesided)
+    if spectra is None:
         return float("nan")
-    s = _set_spectrum(x, use, eps, remove_mean, onesided)
+    (s,) = spectra
     return float(np.mean(-np.sum(s * np.log(s), axis=0)))
 
 
@@ -276,14 +291,10 @@ def ps_kl(
     if a.shape[1:] != b.shape[1:]:
         raise ValueError(f"p and q: frames and features must match (p {a.shape}, q {b.shape})")
     _check_spectral_options(eps, a.shape, "p")
-    if channels is None:
-        use = _varying(a) | _varying(b)
-    else:
-        use = _resolve_channels("channels", channels, a.shape[2])
-    if not np.any(use):
+    spectra = _set_spectra((a, b), channels, eps, remove_mean, onesided)
+    if spectra is None:
         return float("nan")
-    sp = _set_spectrum(a, use, eps, remove_mean, onesided)
-    sq = _set_spectrum(b, use, eps, remove_mean, onesided)
+    sp, sq = spectra
     return float(np.mean(np.sum(sp * np.log(sp / sq), axis=0)))
 
 
