@@ -21,20 +21,14 @@ from dataclasses import dataclass
 from forecast.rollout import Space
 
 from . import register
-from .lstm3lr import LSTM3LR
+from .lstm3lr import LSTM3LR, LSTM3LRConfig
 
 
 @dataclass(frozen=True)
-class XYZConfig:
-    """hidden: units per LSTM layer; layers: stacked layers; residual: add input to output."""
+class XYZConfig(LSTM3LRConfig):
+    """LSTM-3LR's settings, with a residual output by default (the module docstring)."""
 
-    hidden: int = 1000
-    layers: int = 3
     residual: bool = True
-
-    def __post_init__(self) -> None:
-        if self.hidden < 1 or self.layers < 1:
-            raise ValueError(f"hidden and layers must be >= 1, got {self.hidden}, {self.layers}")
 
 
 @register("xyz")

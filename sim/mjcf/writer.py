@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -83,14 +84,11 @@ def _frame_for(up: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def build(
     skeleton: Skeleton,
     reference: Motion | list[Motion] | tuple[Motion, ...] | None = None,
-    *,
-    reference_label: str = "",
-    ranges: dict[str, JointRange] | None = None,
-    ground: tuple[np.ndarray, float] | None = None,
+    **options: Any,
 ) -> str:
-    """The MJCF text of ``skeleton``'s model (:func:`model_spec`'s arguments)."""
-    return mjcf_text(*model_spec(skeleton, reference, reference_label=reference_label,
-                                 ranges=ranges, ground=ground))  # fmt: skip
+    """The MJCF text of ``skeleton``'s model; ``reference`` and the keyword ``options``
+    (``reference_label``, ``ranges``, ``ground``) as :func:`model_spec` takes them."""
+    return mjcf_text(*model_spec(skeleton, reference, **options))
 
 
 def model_spec(
