@@ -25,6 +25,7 @@ import fcntl
 import io
 import json
 import os
+import zipfile
 from collections.abc import Sequence
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
@@ -62,6 +63,11 @@ def save_tensors(path: Path, data: dict) -> None:
 def load_tensors(path: Path) -> dict:
     if not path.is_file():
         raise CheckpointError(f"{path}: missing checkpoint")
+    if not zipfile.is_zipfile(path):  # torch.save writes a zip archive; its end tells a cut one
+        raise CheckpointError(
+            f"{path}: truncated or not a checkpoint (not a complete torch.save archive; restore "
+            f"it from a copy)"
+        )
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises many types for a damaged file

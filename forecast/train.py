@@ -50,7 +50,7 @@ from forecast.losses import LOSSES, MotionLoss, bone_weights, free_joint_index
 from forecast.motion import Motion
 from forecast.rollout import Space
 from forecast.rootframe import ball_joint_columns, to_root_frame
-from forecast.train_config import RootFrame, TrainConfig, split_settings
+from forecast.train_config import RootFrame, TrainConfig, check_model_settings, split_settings
 
 # Training windows on which zero-velocity's reference loss is measured (seeded, fixed).
 REFERENCE_WINDOWS = 1024
@@ -399,6 +399,7 @@ def train(
     """Train from flat ``settings`` (train keys and model keys mixed) into ``run_dir``; with
     ``nproc``, on that many processes of one thread each (module docstring)."""
     config, model_settings = split_settings(settings)
+    check_model_settings(config.model, model_settings)
     run_dir = Path(run_dir)
     if resume:
         saved = read_json(run_dir / "config.json")

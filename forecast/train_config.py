@@ -4,6 +4,7 @@ how flat settings (from ``--set`` or a TOML file, train and model keys mixed) be
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 import tomllib
 from dataclasses import dataclass
@@ -128,6 +129,27 @@ def split_settings(settings: dict) -> tuple[TrainConfig, dict]:
         else:
             model[key] = value
     return TrainConfig(**train), model
+
+
+def check_model_settings(model: str, model_settings: dict) -> None:
+    """Every key that is not a train setting must be one of ``model``'s; a typo is named with
+    the closest known key and both lists (train settings and the model's)."""
+    from forecast import models
+
+    try:
+        fields = [f.name for f in dataclasses.fields(models.config_class(model)) if f.init]
+    except (KeyError, ValueError):
+        return  # an unknown model is reported by name where the model is built
+    unknown = [k for k in model_settings if k not in fields]
+    if not unknown:
+        return
+    key = unknown[0]
+    close = difflib.get_close_matches(key, [*TRAIN_KEYS, *fields], n=1)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    raise UserError(
+        f"unknown setting {key!r}{hint}; train settings: {', '.join(sorted(TRAIN_KEYS))}; "
+        f"{model} settings: {', '.join(fields) or '(none)'}"
+    )
 
 
 def read_config_file(path: str) -> dict:

@@ -63,8 +63,30 @@ def expand(inputs: Sequence[str | Path]) -> list[Path]:
 _REFERENCES: dict[tuple, object] = {}
 
 
-def score_job(job: Job) -> str:
-    """One JSON line: ``{"rollout": path, "report": data}`` (runs in a worker)."""
+class PartialFailure(UserError):
+    """Some rollouts could not be scored (``failed``: path -> message); every other one's line
+    is in the JSON-lines file."""
+
+    def __init__(self, out: Path, scored: int, failed: dict[str, str]) -> None:
+        self.failed = failed
+        listed = "; ".join(f"{path}: {message}" for path, message in failed.items())
+        super().__init__(
+            f"{len(failed)} of {scored + len(failed)} rollouts could not be scored (the other "
+            f"{scored} are in {out}): {listed}"
+        )
+
+
+def score_job(job: Job) -> tuple[str | None, str | None]:
+    """``(line, None)``, the JSON line ``{"rollout": path, "report": data}``, or ``(None,
+    message)`` where the rollout cannot be scored (runs in a worker; a bad rollout among
+    thousands is reported, not the end of the others)."""
+    try:
+        return _score_line(job), None
+    except UserError as exc:
+        return None, str(exc)
+
+
+def _score_line(job: Job) -> str:
     from sim import plausibility
     from sim.report import json_safe
 
@@ -88,7 +110,10 @@ def _init_worker() -> None:
 # ---------------------------------------------------------------------- engines
 
 
-def _local(jobs: list[Job], workers: int) -> Iterator[str]:
+Outcome = tuple[str | None, str | None]
+
+
+def _local(jobs: list[Job], workers: int) -> Iterator[Outcome]:
     if workers == 1:
         with threads.using(1, "score"):
             for job in jobs:
@@ -106,7 +131,7 @@ def _local(jobs: list[Job], workers: int) -> Iterator[str]:
         yield from pool.imap(score_job, jobs, chunksize=1)
 
 
-def _ray(jobs: list[Job], workers: int, address: str | None) -> Iterator[str]:
+def _ray(jobs: list[Job], workers: int, address: str | None) -> Iterator[Outcome]:
     try:
         import ray
     except ImportError:
@@ -132,7 +157,7 @@ def _ray(jobs: list[Job], workers: int, address: str | None) -> Iterator[str]:
             ray.shutdown()
 
 
-def _ray_task(job: Job) -> str:
+def _ray_task(job: Job) -> Outcome:
     threads.set_for_process(1, "score")
     return score_job(job)
 
@@ -178,8 +203,9 @@ def score_many(
     progress: bool = False,
 ) -> Path:
     """Score ``paths`` into the JSON-lines file ``out`` (appending, when ``resume``, only the
-    rollouts it does not hold yet) and return it. Every file is read and checked first, so a
-    bad one fails before any work is done."""
+    rollouts it does not hold yet) and return it. A rollout that cannot be read or scored is
+    left out of the file, the others are scored, and :class:`PartialFailure` then names every
+    one left out (a resume tries them again)."""
     from tqdm import tqdm
 
     if engine not in ENGINES:
@@ -189,21 +215,32 @@ def score_many(
         raise UserError(f"workers={workers!r}: must be a whole number of at least 1")
     out = Path(out)
     files = [str(p) for p in paths]
-    for path in files:
-        rollouts.load(path)
     if out.exists() and not resume:
         raise UserError(f"{out}: already exists; pass --resume to add to it, or remove it")
     done = {r["rollout"] for r in read_lines(out)} if resume else set()
-    todo = [f for f in files if f not in done]
+    failed: dict[str, str] = {}
+    for path in files:
+        if path not in done:
+            try:
+                rollouts.load(path)  # read once here, so a bad file costs no worker's time
+            except UserError as exc:
+                failed[path] = str(exc)
+    todo = [f for f in files if f not in done and f not in failed]
     jobs = [Job(f, None if reference is None else str(reference),
                 None if data_dir is None else str(data_dir), spectra) for f in todo]  # fmt: skip
     out.parent.mkdir(parents=True, exist_ok=True)
     lines = _local(jobs, workers) if engine == "local" else _ray(jobs, workers, address)
     with out.open("a") as f, tqdm(total=len(files), initial=len(files) - len(todo), unit="rollout",
                                   desc="score", disable=not progress) as bar:  # fmt: skip
-        for line in lines:
-            f.write(line)
-            f.flush()
-            os.fsync(f.fileno())
+        for job, (line, error) in zip(jobs, lines, strict=True):
+            if line is None:
+                failed[job.rollout] = str(error)
+            else:
+                f.write(line)
+                f.flush()
+                os.fsync(f.fileno())
             bar.update()
+    if failed:
+        raise PartialFailure(out, len(files) - len(failed), {f: failed[f] for f in files
+                                                             if f in failed})  # fmt: skip
     return out

@@ -355,7 +355,7 @@ def render(
     if timings is not None:
         timings.update(setup_s=set_up - started, frames_s=rendered - set_up,
                        finish_s=time.perf_counter() - rendered,
-                       frames=plan.timeline.frames)  # fmt: skip
+                       frames=plan.timeline.frames, fps=plan.fps)  # fmt: skip
     return path
 
 

@@ -88,3 +88,23 @@ def test_ray_gives_the_same_lines(rollouts, tmp_path) -> None:
     finally:
         ray.shutdown()
     assert remote.read_bytes() == local.read_bytes()
+
+
+def test_a_bad_rollout_is_reported_and_the_others_scored(rollouts, tmp_path, capsys) -> None:
+    folder = tmp_path / "sweep"
+    folder.mkdir()
+    good = [folder / p.name for p in rollouts[:2]]
+    for src, dst in zip(rollouts, good, strict=False):
+        dst.write_bytes(src.read_bytes())
+    bad = folder / "r1b.npz"
+    bad.write_bytes(rollouts[2].read_bytes()[:100])  # a truncated copy, between the good ones
+    lines = tmp_path / "s.jsonl"
+    with pytest.raises(batch.PartialFailure, match=r"1 of 3 rollouts could not be scored") as e:
+        batch.score_many(batch.expand([folder]), lines, workers=2)
+    assert list(e.value.failed) == [str(bad)]
+    assert [r["rollout"] for r in batch.read_lines(lines)] == [str(p) for p in good]
+    # The command prints the scored ones, then the one error line, and exits with 2.
+    code = main(["score", str(folder), "--jsonl", str(lines), "--resume"])
+    captured = capsys.readouterr()
+    assert code == 2 and "r1b.npz" in captured.err and "Traceback" not in captured.err
+    assert "mean naturalness" in captured.out

@@ -73,9 +73,14 @@ def test_existing_run_is_not_overwritten(tmp_path):
 def test_corrupt_and_mismatched_checkpoints_are_clear_errors(tmp_path):
     train({**TINY, "iterations": 3}, tmp_path / "run", progress=False)
     run = tmp_path / "run"
+    weights = (run / "best.pt").read_bytes()
     (run / "best.pt").write_bytes(b"not a checkpoint")
-    with pytest.raises(CheckpointError, match="corrupt or unreadable checkpoint"):
+    with pytest.raises(CheckpointError, match="truncated or not a checkpoint"):
         Forecaster.load(run)
+    (run / "best.pt").write_bytes(weights[: len(weights) // 2])  # a copy cut short
+    with pytest.raises(CheckpointError, match="truncated or not a checkpoint"):
+        Forecaster.load(run)
+    (run / "best.pt").write_bytes(weights)
     config = json.loads((run / "config.json").read_text())
     config["model"]["config"]["hidden"] = 16
     (run / "config.json").write_text(json.dumps(config))  # an edit the digest does not match

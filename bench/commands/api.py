@@ -6,14 +6,14 @@ import argparse
 
 from bench import api
 from bench.commands.output import report
-from sim.cli.arguments import Subparsers, positive_int
+from sim.cli.arguments import Subparsers, first_paragraph, positive_int
 
 NAME = "api"
 SUMMARY = "latency of one 400 ms forecast through the Python API"
 
 
 def register(subparsers: Subparsers) -> None:
-    p = subparsers.add_parser(NAME, description=api.__doc__.splitlines()[0])
+    p = subparsers.add_parser(NAME, description=first_paragraph(api.__doc__))
     p.add_argument(
         "--repeats", type=positive_int, default=50, help="timed forecasts per checkpoint (50)"
     )

@@ -6,7 +6,7 @@ import argparse
 
 from bench import render
 from bench.commands.output import report
-from sim.cli.arguments import Subparsers, positive_int
+from sim.cli.arguments import Subparsers, first_paragraph, positive_int
 
 NAME = "render"
 SUMMARY = "time to render a 50 s forecast video"
@@ -23,7 +23,7 @@ def _size(text: str) -> tuple[int, int]:
 
 
 def register(subparsers: Subparsers) -> None:
-    p = subparsers.add_parser(NAME, description=render.__doc__.split("\n")[0])
+    p = subparsers.add_parser(NAME, description=first_paragraph(render.__doc__))
     p.add_argument(
         "--frames", type=positive_int, default=1250, help="forecast frames (default 1250)"
     )

@@ -6,14 +6,14 @@ import argparse
 
 from bench import scale
 from bench.commands.output import report
-from sim.cli.arguments import Subparsers, positive_int, seconds_arg
+from sim.cli.arguments import Subparsers, first_paragraph, positive_int, seconds_arg
 
 NAME = "scale"
 SUMMARY = "scoring on 1, 2 workers and Ray; training on 1 and 2 processes"
 
 
 def register(subparsers: Subparsers) -> None:
-    p = subparsers.add_parser(NAME, description=scale.__doc__.splitlines()[0])
+    p = subparsers.add_parser(NAME, description=first_paragraph(scale.__doc__))
     p.add_argument("--rollouts", type=positive_int, default=96,
                    help="rollouts to score (default 96)")  # fmt: skip
     p.add_argument("--seconds", type=seconds_arg, default=50.0,

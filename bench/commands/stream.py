@@ -6,14 +6,14 @@ import argparse
 
 from bench import stream
 from bench.commands.output import report
-from sim.cli.arguments import Subparsers, positive_int
+from sim.cli.arguments import Subparsers, first_paragraph, positive_int
 
 NAME = "stream"
 SUMMARY = "latency of one StreamingForecaster.push (400 ms forecast)"
 
 
 def register(subparsers: Subparsers) -> None:
-    p = subparsers.add_parser(NAME, description=stream.__doc__.splitlines()[0])
+    p = subparsers.add_parser(NAME, description=first_paragraph(stream.__doc__))
     p.add_argument("--pushes", type=positive_int, default=1000,
                    help="timed pushes per checkpoint, after the warm-up (1000)")  # fmt: skip
     p.add_argument("--threads", type=positive_int, default=1,

@@ -6,14 +6,14 @@ import argparse
 
 from bench import threads
 from bench.commands.output import report
-from sim.cli.arguments import Subparsers, positive_int
+from sim.cli.arguments import Subparsers, first_paragraph, positive_int
 
 NAME = "threads"
 SUMMARY = "each workload's default thread count against the best"
 
 
 def register(subparsers: Subparsers) -> None:
-    p = subparsers.add_parser(NAME, description=threads.__doc__.splitlines()[0])
+    p = subparsers.add_parser(NAME, description=first_paragraph(threads.__doc__))
     p.add_argument("--repeats", type=positive_int, default=3,
                    help="timed runs per setting (default 3)")  # fmt: skip
     p.add_argument("--workloads", nargs="+", choices=list(threads.WORKLOADS), metavar="NAME",

@@ -8,14 +8,14 @@ from pathlib import Path
 
 from bench import trajectory
 from bench.commands.output import report
-from sim.cli.arguments import Subparsers
+from sim.cli.arguments import Subparsers, first_paragraph
 
 NAME = "trajectory"
 SUMMARY = "root trajectory forecasts against the recordings"
 
 
 def register(subparsers: Subparsers) -> None:
-    p = subparsers.add_parser(NAME, description=trajectory.__doc__.splitlines()[0])
+    p = subparsers.add_parser(NAME, description=first_paragraph(trajectory.__doc__))
     p.add_argument("--data-dir", default="../shared/data", help="the shared data folder")
     p.add_argument("--decay", type=float, default=None,
                    help="body_frame decay time constant, seconds (0: none; default per "

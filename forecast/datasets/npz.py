@@ -105,6 +105,11 @@ def load_npz(path: str | Path) -> list[Motion]:
     path = Path(path)
     where = str(path)
     data = fileio.read_npz(path, "motion file")
+    if "predicted" in data and "observed" in data:
+        raise DataError(
+            f"{path}: a rollout (a forecast written by hmrsim predict), not a motion file; give "
+            f"a recording (hmrsim data convert writes one from BVH, ASF/AMC or keypoints)"
+        )
     fileio.check_format_version(data, where, FORMAT_VERSION)
     if "fps" not in data:
         raise DataError(f"{path}: no 'fps'")

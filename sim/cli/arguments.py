@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import argparse
+import re
 from typing import Any, Protocol
 
 from forecast import threads
@@ -84,3 +85,11 @@ def parse_sets(items: list[str]) -> dict[str, str]:
             raise UserError(f"--set {item!r}: expected key=value")
         out[key.strip()] = value.strip()
     return out
+
+
+def first_paragraph(doc: str | None) -> str:
+    """A module docstring's first paragraph as one line of plain text for ``--help`` (the
+    reST roles and literals a docstring uses, as their text)."""
+    text = " ".join((doc or "").strip().split("\n\n")[0].split())
+    text = re.sub(r":\w+:`~?([^`]+)`", r"\1", text)
+    return text.replace("``", "")

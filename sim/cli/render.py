@@ -79,8 +79,10 @@ def run(args: argparse.Namespace) -> int:
         shadows=args.shadows, reflections=args.reflections, timings=timings,
     )  # fmt: skip
     if not args.quiet:
+        frames, fps = timings.get("frames", 0), timings.get("fps", 0.0)
+        length = f", {frames / fps:.1f} s at {fps:g} fps" if fps else ""
         print(
-            f"wrote {path} ({timings.get('frames', 0)} frames, {size[0]}x{size[1]}, "
+            f"wrote {path} ({frames} frames{length}, {size[0]}x{size[1]}; rendered in "
             f"{time.perf_counter() - started:.1f} s)"
         )
     return 0

@@ -79,15 +79,23 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("--plot draws one rollout's timelines; pass a single rollout with it")
     if args.resume and args.jsonl is None:
         raise UserError("--resume continues a --jsonl file; name it")
+    failure = None
     with tempfile.TemporaryDirectory(prefix="hmrsim-score-") as tmp:
         lines = args.jsonl if args.jsonl is not None else Path(tmp) / "scores.jsonl"
-        batch.score_many(
-            paths, lines, workers=args.workers, engine=args.engine, address=args.address,
-            reference=args.reference, data_dir=args.data_dir, spectra=not args.no_spectra,
-            resume=args.resume, progress=sys.stderr.isatty(),
-        )  # fmt: skip
+        try:
+            batch.score_many(
+                paths, lines, workers=args.workers, engine=args.engine, address=args.address,
+                reference=args.reference, data_dir=args.data_dir, spectra=not args.no_spectra,
+                resume=args.resume, progress=sys.stderr.isatty(),
+            )  # fmt: skip
+        except batch.PartialFailure as exc:
+            failure = exc  # the others are scored: shown first, then the error
         records = {r["rollout"]: r["report"] for r in batch.read_lines(Path(lines))}
-    _print_many([str(p) for p in paths], records, args)
+    scored = [str(p) for p in paths if failure is None or str(p) not in failure.failed]
+    if scored:
+        _print_many(scored, records, args)
+    if failure is not None:
+        raise failure
     return 0
 
 
