@@ -91,7 +91,8 @@ def _fmt_seq(s: dict) -> str:
     return (
         f"{s['name']}: {s['frames']} frames at {s['fps']:g} fps ({s['seconds']:.1f} s), "
         f"{s['joints']} joints, {s['free_dof']} free DoF, bones {b['min']:.4g}/{b['median']:.4g}/"
-        f"{b['max']:.4g} {s['units']} (min/median/max); {ranges}"
+        f"{b['max']:.4g} {s['units'] + ' ' if s['units'] else ''}(min/median/max"
+        f"{'' if s['units'] else '; the file states no unit: --units names it'}); {ranges}"
     )
 
 
