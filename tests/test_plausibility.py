@@ -247,7 +247,7 @@ def test_cli_scores_several_rollouts(cmu, data_dir: Path, tmp_path: Path, capsys
         assert d["mean_score"]["cmu"][method] == pytest.approx(score, abs=1e-9)
         assert f"mean naturalness, {method} on cmu: {score:.1f} / 100 over 1" in printed
     assert expected["frozen"] < expected["real"]
-    # One bad file among several: one error naming it, before any scoring, and no report.
+    # One bad file among several: the others are scored and reported, then one error names it.
     out.unlink()
     bad = tmp_path / "bad.npz"
     bad.write_text("not an archive")
@@ -260,8 +260,11 @@ def test_cli_scores_several_rollouts(cmu, data_dir: Path, tmp_path: Path, capsys
         "--json",
         str(out),
     ]
-    _one_line_error(with_bad, capsys, "bad.npz")
-    assert not out.exists()
+    assert main(with_bad) == 2
+    captured = capsys.readouterr()
+    assert captured.err.startswith("hmrsim: error: 1 of 3 rollouts could not be scored")
+    assert "bad.npz" in captured.err and "\n" not in captured.err.strip()
+    assert list(json.loads(out.read_text())["reports"]) == list(map(str, paths))
     _one_line_error([*args, "--plot", str(tmp_path / "p.png")], capsys, "single rollout")
 
 
