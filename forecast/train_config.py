@@ -96,6 +96,8 @@ TRAIN_KEYS = {f.name for f in dataclasses.fields(TrainConfig)}
 
 
 def _coerce(value: object, target_type: type | str) -> object:
+    if value is None and target_type in (str, "str"):
+        return ""  # how runs resumed before this was fixed recorded an empty text setting
     if not isinstance(value, str):
         # From a TOML file: already typed, and it must be the setting's type.
         numeric = isinstance(value, int | float) and not isinstance(value, bool)
@@ -110,7 +112,7 @@ def _coerce(value: object, target_type: type | str) -> object:
         return int(value)
     if target_type in (float, "float"):
         return float(value)
-    if value.lower() in ("none", "null", ""):
+    if target_type == "str | None" and value.lower() in ("none", "null", ""):
         return None
     return value
 

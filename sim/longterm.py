@@ -202,6 +202,9 @@ def summarise(records: list[dict], names: Sequence[str]) -> dict[str, dict]:
                 lambda rep: float(sum(s >= NATURAL for s in rep["timeline"]["score"]))),
             "frozen_fraction": med(_metric("freezing", "frozen_fraction")),
             "freeze_time_s": med(_metric("freezing", "freeze_time_s")),
+            # A forecast can keep a sliver of motion for 50 s and never count as frozen; this
+            # says how much it moves: mean squared joint speed over real motion's.
+            "energy_ratio": med(_metric("freezing", "energy_ratio")),
             "frozen_rollouts": sum(
                 rep["metrics"].get("freezing", {}).get("freeze_time_s") is not None
                 for rep in reports),
@@ -284,14 +287,14 @@ def format_table(result: dict) -> str:
     """The result as Markdown: the per-model table, the short-term MAE, the five sentences."""
     table, mae = result["table"], result["short_term_mae"]
     cols = ["model", "median score", "s before first < 50", "s at >= 50", "frozen fraction",
-            "freeze time s", "jerk ratio", "bone drift", "joint-range excess deg",
-            "self-penetration rate"]  # fmt: skip
+            "freeze time s", "motion energy / real", "jerk ratio", "bone drift",
+            "joint-range excess deg", "self-penetration rate"]  # fmt: skip
     keys = ["score", "first_below_50_s", "seconds_at_least_50", "frozen_fraction",
-            "freeze_time_s", "jerk_ratio", "bone_drift", "joint_excess_deg",
+            "freeze_time_s", "energy_ratio", "jerk_ratio", "bone_drift", "joint_excess_deg",
             "self_penetration_rate"]  # fmt: skip
     lines = [f"| {' | '.join(cols)} |", "|" + "---|" * len(cols)]
     for name, t in table.items():
-        lines.append(f"| {name} | " + " | ".join(_fmt(t[k]) for k in keys) + " |")
+        lines.append(f"| {name} | " + " | ".join(_fmt(t.get(k)) for k in keys) + " |")
     if mae:
         ms = [m for m in SHORT_TERM_MS]
         lines += ["", "| model | " + " | ".join(f"MAE {m}" for m in ms) + " |",

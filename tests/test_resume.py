@@ -93,3 +93,16 @@ def test_a_second_writer_is_refused(tmp_path: Path) -> None:
     with checkpoint.RunLock(run):  # as if a first run were still training into the folder
         with pytest.raises(CheckpointError, match="in use by another training run"):
             train({"iterations": 4}, run, resume=True, progress=False)
+
+
+def test_a_run_resumes_again_and_again_with_its_recorded_settings(tmp_path: Path) -> None:
+    whole, parts = tmp_path / "whole", tmp_path / "parts"
+    train(SETTINGS, whole, progress=False)
+    train({**SETTINGS, "iterations": 2}, parts, progress=False)
+    for iterations in (4, 6):  # each resume reads the config.json the previous one wrote
+        train({"iterations": iterations}, parts, resume=True, progress=False)
+    recorded = json.loads((parts / "config.json").read_text())["train"]
+    assert recorded["actions"] == "" and recorded["val_by"] == "" and recorded["sample_by"] == ""
+    for a, b in zip(_weights(whole).values(), _weights(parts).values(), strict=True):
+        for key in a:
+            assert torch.equal(a[key], b[key]), key
