@@ -21,7 +21,6 @@ from forecast.fileio import write_atomic, write_json
 from forecast.forecaster import Forecaster
 from forecast.limits import MAX_SECONDS
 from sim import plausibility, projection
-from sim.plots import plot_timeline
 from sim.report import PLAUSIBLE_SCORE
 from sim.video import DEFAULT_SIZE, render
 
@@ -70,6 +69,8 @@ def run_species(
     progress: bool,
     threads: int | None = None,
 ) -> dict:
+    from sim.plots import plot_timeline  # matplotlib, loaded only by a run (not by --help)
+
     asset, prefix, projected = SPECIES[species]
     motion = load_path(shipped.data_path(asset))[0]
     result = {"recording": asset, "fps": motion.fps, "methods": {}}
