@@ -67,9 +67,13 @@ class PartialFailure(UserError):
     """Some rollouts could not be scored (``failed``: path -> message); every other one's line
     is in the JSON-lines file."""
 
+    SHOWN = 5  # failures named in the message; all of them are in ``failed``
+
     def __init__(self, out: Path, scored: int, failed: dict[str, str]) -> None:
         self.failed = failed
-        listed = "; ".join(f"{path}: {message}" for path, message in failed.items())
+        listed = "; ".join(f"{p}: {m}" for p, m in list(failed.items())[: self.SHOWN])
+        if len(failed) > self.SHOWN:
+            listed += f"; and {len(failed) - self.SHOWN} more"
         super().__init__(
             f"{len(failed)} of {scored + len(failed)} rollouts could not be scored (the other "
             f"{scored} are in {out}): {listed}"

@@ -108,3 +108,12 @@ def test_a_bad_rollout_is_reported_and_the_others_scored(rollouts, tmp_path, cap
     captured = capsys.readouterr()
     assert code == 2 and "r1b.npz" in captured.err and "Traceback" not in captured.err
     assert "mean naturalness" in captured.out
+
+
+def test_a_failure_message_names_the_first_few_and_counts_the_rest() -> None:
+    failed = {f"r{i}.npz": "not an .npz archive" for i in range(8)}
+    error = batch.PartialFailure(Path("s.jsonl"), 3, failed)
+    text = str(error)
+    assert text.startswith("8 of 11 rollouts could not be scored (the other 3 are in s.jsonl)")
+    assert "r4.npz" in text and "r5.npz" not in text and text.endswith("and 3 more")
+    assert error.failed == failed
