@@ -22,20 +22,19 @@ track and heading are forecast separately, by a kinematic extrapolation:
     The forecaster's own predicted root (its relative root composed with the last observed
     frame), unchanged.
 
-Only the horizontal travel and the heading are extrapolated: the root's tilt and roll come from
-the pose forecast, which knows whether the body crouches or leans. So does the height of an
-animal's root (a fish swims in three dimensions, a mouse rears). A body that stands (the humans,
+Only the horizontal travel and the heading are extrapolated: the root's tilt and roll come from the
+pose forecast, which knows whether the body crouches or leans. So does the height of an animal's
+root (a fish swims in three dimensions, a mouse rears). A body that stands (the humans,
 :func:`stands`) is instead kept on the floor of its observation (:func:`grounded`): a pose
-forecast's own height is its root-relative vertical travel, and composed over the re-anchored
-chunks of a long forecast it drifts (the long-term walking HMR's lowest point left the floor by
-up to 1.4 body sizes within 50 s on the shipped walk). So where a forecast frame's lowest joint,
-averaged over about a stride (:data:`GROUND_SECONDS`), leaves the heights the observed frames'
-lowest joint took, the frame is raised or lowered back to their edge; elsewhere, and within a
-stride, the height is the forecast's own (a held pose and the real future are left as they are).
-A grounded forecast cannot jump or climb, and its floating and ground penetration judge only its
-strides; foot skating stays a test of the root's travel against the feet. The vertical is
-``up`` (:func:`up_axis`): +y for human skeletons (their data are y-up), +z for the animal
-tracks.
+forecast's own height is its root-relative vertical travel, and composed over the re-anchored chunks
+of a long forecast it drifts (the long-term walking HMR's lowest point sank up to a body size below
+the floor within 50 s of the shipped walk, with the projection in the loop). So where a forecast
+frame's lowest joint, averaged over about a stride (:data:`GROUND_SECONDS`), leaves the heights the
+observed frames' lowest joint took, the frame is raised or lowered back to their edge; elsewhere,
+and within a stride, the height is the forecast's own (a held pose and the real future are left as
+they are). A grounded forecast cannot jump or climb, and its floating and ground penetration judge
+only its strides; foot skating stays a test of the root's travel against the feet. The vertical is
+``up`` (:func:`up_axis`): +y for human skeletons (their data are y-up), +z for the animal tracks.
 """
 
 from __future__ import annotations
