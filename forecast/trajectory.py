@@ -184,11 +184,7 @@ def apply(predicted: np.ndarray, observed: np.ndarray, track: RootTrack) -> np.n
     own = np.concatenate([[0.0], np.cumsum(yaw_steps(np.concatenate([R_obs, R]), up))])[1:]
     R_new = _about(up, track.yaw - own) @ R
     p_new = track.positions - np.outer(track.positions @ up, up) + np.outer(p @ up, up)
-    E = np.zeros((len(p), 4, 4))
-    E[:, :3, :3], E[:, :3, 3], E[:, 3, 3] = R_new, p_new, 1.0
-    out = np.array(predicted, dtype=np.float64)
-    out[:, :6] = lie.se3_log(E)
-    return out
+    return _with_root(predicted, R_new, p_new)
 
 
 def lowest_heights(free: np.ndarray, skeleton: Skeleton, up: np.ndarray) -> np.ndarray:
@@ -216,9 +212,15 @@ def grounded(
     )
     R, p = root_transforms(predicted)
     p = p + np.outer(offsets, up)
+    return _with_root(predicted, R, p)
+
+
+def _with_root(frames: np.ndarray, R: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """``frames`` with their root twists replaced by rotations ``R (T, 3, 3)`` and positions
+    ``p (T, 3)`` (the inverse of :func:`root_transforms`)."""
     E = np.zeros((len(p), 4, 4))
     E[:, :3, :3], E[:, :3, 3], E[:, 3, 3] = R, p, 1.0
-    out = np.array(predicted, dtype=np.float64)
+    out = np.array(frames, dtype=np.float64)
     out[:, :6] = lie.se3_log(E)
     return out
 
