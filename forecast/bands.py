@@ -35,6 +35,7 @@ from forecast.datasets.windows import split_validation, validation_starts
 from forecast.errors import CheckpointError, UserError
 from forecast.fileio import DIGEST_KEY, digest, read_json, write_atomic
 from forecast.forecaster import Forecaster, model_arrays
+from forecast.rollout import Space
 
 BANDS_FILE = "bands.json"
 FORMAT = "hmrsim-error-bands"
@@ -73,7 +74,7 @@ def joint_errors(fc: Forecaster, windows: np.ndarray, observed: int) -> np.ndarr
     sk = fc.skeleton
     obs, future = windows[:, :observed], windows[:, observed:]
     pred = fc.forecast(obs, future.shape[1])
-    if fc.space == "lie":
+    if fc.space == Space.LIE:
         pred_pos = root_frame_positions(kinematics.unpack(pred, sk), sk)
         true_pos = root_frame_positions(kinematics.unpack(future, sk), sk)
     else:

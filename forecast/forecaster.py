@@ -185,7 +185,7 @@ class Forecaster:
                 f"{self.method}: needs at least {self.model.min_observed} observed frames, got "
                 f"{x.shape[1]}"
             )
-        if project is not None and self.space != "lie":
+        if project is not None and self.space != Space.LIE:
             raise UserError(f"{self.method}: projection needs a Lie-space model, not {self.space}")
         with torch_threads.using(threads, "forecast"), torch.inference_mode():
             if not self.anchor_every or horizon <= self.anchor_every:
@@ -271,7 +271,7 @@ class Forecaster:
     ) -> tuple[np.ndarray, np.ndarray]:
         """The forecast with its root moved onto the ``method``'s track, and the world root."""
         sk = self.skeleton
-        if self.space == "positions":
+        if self.space == Space.POSITIONS:
             J = sk.num_joints
             obs = observed.reshape(len(observed), J, 3)
             pred = predicted.reshape(len(predicted), J, 3).copy()

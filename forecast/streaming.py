@@ -50,6 +50,7 @@ from forecast import lie
 from forecast import threads as torch_threads
 from forecast.errors import UserError
 from forecast.forecaster import Forecaster
+from forecast.rollout import Space
 from forecast.rootframe import ROOT, unwrap_rotvecs
 
 RESAMPLING = ("linear", "nearest")
@@ -107,7 +108,7 @@ class StreamingForecaster:
         self.threads = threads
         self.dt = 1.0 / fc.fps
         sk = fc.skeleton
-        if fc.space == "lie":
+        if fc.space == Space.LIE:
             self._joint_of = np.nonzero(sk.dof_mask)[0]  # the joint of each free number
         else:
             self._joint_of = np.repeat(np.arange(sk.num_joints), 3)
@@ -116,7 +117,7 @@ class StreamingForecaster:
         # as its translation goes with it.
         self._ball = np.asarray(fc.ball_joints, dtype=int)[:, None] + np.arange(3)
         linear = np.ones(fc.raw_dim, dtype=bool)
-        if fc.space == "lie":
+        if fc.space == Space.LIE:
             linear[ROOT] = False
             linear[self._ball.reshape(-1)] = False
         self._linear = np.flatnonzero(linear)
@@ -254,7 +255,7 @@ class StreamingForecaster:
             return a if s < 0.5 else b
         out = np.empty_like(a)
         out[self._linear] = (1 - s) * a[self._linear] + s * b[self._linear]
-        if self.forecaster.space != "lie":
+        if self.forecaster.space != Space.LIE:
             return out
         E = lie.se3_exp(np.stack([a[ROOT], b[ROOT]]))
         R = _slerp(E[0, :3, :3], E[1, :3, :3], s)

@@ -21,7 +21,7 @@ from forecast import poses
 from forecast.errors import UserError
 from forecast.motion import Motion
 from forecast.poses import Pose
-from forecast.rollout import Rollout
+from forecast.rollout import Rollout, Space
 from forecast.skeleton import Skeleton
 from sim import mjcf
 
@@ -214,7 +214,7 @@ def drive_rollout(rollout: Rollout, *, include_observed: bool = True) -> Traject
     parts = [rollout.observed, rollout.predicted] if include_observed else [rollout.predicted]
     frames = np.concatenate(parts)
     fit = None
-    if rollout.space == "positions":
+    if rollout.space == Space.POSITIONS:
         pose, fit = fit_positions(frames.reshape(len(frames), sk.num_joints, 3), sk)
     else:
         pose = poses.from_free(frames, sk)

@@ -2,7 +2,7 @@
 
 Each model lives in its own module, defines a `Config` dataclass (with an optional
 `skeleton_defaults(skeleton)` class method for defaults that depend on the species) and
-registers itself with `@register("name")`; the imports at the bottom of this file make
+registers itself with `@register("name", Config)`; the imports at the bottom of this file make
 registration happen. Adding a model is one new file plus one import line here.
 
 `build(name, dim, **overrides)` accepts overrides as Python values or as strings (the CLI's
@@ -25,17 +25,21 @@ _TRUE = {"1", "true", "yes", "on", "y", "t"}
 _FALSE = {"0", "false", "no", "off", "n", "f"}
 
 
-def register(name: str) -> Callable[[type[ForecastModel]], type[ForecastModel]]:
-    """Class decorator adding a `ForecastModel` subclass to `MODELS` under `name`."""
+def register(
+    name: str, config: type | None = None
+) -> Callable[[type[ForecastModel]], type[ForecastModel]]:
+    """Class decorator adding a `ForecastModel` subclass to `MODELS` under `name`, with
+    `config` (a dataclass) as its `Config`; without one the class must already define it."""
 
     def decorator(cls: type[ForecastModel]) -> type[ForecastModel]:
         if name in MODELS and MODELS[name] is not cls:
             raise ValueError(f"model name {name!r} is already registered by {MODELS[name]!r}")
         if not (isinstance(cls, type) and issubclass(cls, ForecastModel)):
             raise TypeError(f"{cls!r} is not a ForecastModel subclass")
-        config = getattr(cls, "Config", None)
-        if config is None or not dataclasses.is_dataclass(config):
-            raise TypeError(f"{cls.__name__} must define a dataclass `Config`")
+        config_cls = config if config is not None else getattr(cls, "Config", None)
+        if config_cls is None or not dataclasses.is_dataclass(config_cls):
+            raise TypeError(f"{cls.__name__} must have a dataclass `Config`")
+        cls.Config = config_cls
         cls.name = name
         MODELS[name] = cls
         return cls

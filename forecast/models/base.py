@@ -27,8 +27,8 @@ from forecast.rollout import Space
 class ForecastModel(nn.Module, abc.ABC):
     """Base class; subclasses set the class attributes and implement `forward`.
 
-    Class attributes: `name` (registry key, set by `register`), `Config` (the dataclass of
-    hyper-parameters), `space` (`Space.LIE` for Lie-algebra parameters, `Space.POSITIONS` for
+    Class attributes: `name` and `Config` (registry key and the dataclass of hyper-parameters,
+    both set by `register`), `space` (`Space.LIE` for Lie-algebra parameters, `Space.POSITIONS` for
     joint coordinates) and `trainable` (False for parameter-free baselines).
     """
 
@@ -37,12 +37,13 @@ class ForecastModel(nn.Module, abc.ABC):
     space: ClassVar[Space] = Space.LIE
     trainable: ClassVar[bool] = True
 
-    def __init__(self, dim: int, config: Any) -> None:
+    def __init__(self, dim: int, config: Any = None) -> None:
+        """`config`: an instance of the class's `Config`; None for its defaults."""
         super().__init__()
         if dim < 1:
             raise ValueError(f"dim must be >= 1, got {dim}")
         self.dim = int(dim)
-        self.config = config
+        self.config = self.Config() if config is None else config
 
     @property
     def min_observed(self) -> int:

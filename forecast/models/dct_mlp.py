@@ -73,15 +73,13 @@ class TemporalBlock(nn.Module):
         return x + self.norm(self.fc(x.transpose(1, 2)).transpose(1, 2))
 
 
-@register("dct_mlp")
+@register("dct_mlp", DCTMLPConfig)
 class DCTMLP(ForecastModel):
     """siMLPe: DCT, spatial FC, temporal MLP blocks, spatial FC, inverse DCT, plus last pose."""
 
-    Config = DCTMLPConfig
-
     def __init__(self, dim: int, config: DCTMLPConfig | None = None) -> None:
-        config = config or DCTMLPConfig()
         super().__init__(dim, config)
+        config = self.config
         frames = config.in_frames
         # Orthonormal DCT-II as a matrix: column k is the transform of the k-th unit vector, so
         # dct @ x transforms along time and its transpose is the inverse.

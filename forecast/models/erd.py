@@ -43,15 +43,13 @@ class ERDConfig:
             raise ValueError(f"all ERD sizes must be >= 1, got {sizes}")
 
 
-@register("erd")
+@register("erd", ERDConfig)
 class ERD(ForecastModel):
     """Dense encoder, stacked LSTM, dense decoder, fed its own predictions."""
 
-    Config = ERDConfig
-
     def __init__(self, dim: int, config: ERDConfig | None = None) -> None:
-        config = config or ERDConfig()
         super().__init__(dim, config)
+        config = self.config
         self.encoder = nn.Sequential(
             nn.Linear(dim, config.encoder), nn.ReLU(), nn.Linear(config.encoder, config.encoder)
         )

@@ -108,16 +108,15 @@ class HMRConfig:
             raise ValueError(f"window must be a positive odd number, got {self.window}")
 
 
-@register("hmr")
+@register("hmr", HMRConfig)
 class HMR(ForecastModel):
     """Hierarchical motion recurrent network (see the module docstring)."""
 
-    Config = HMRConfig
     DECODER_LAYERS = 2  # the decoder's state initialisation is defined for exactly two layers
 
     def __init__(self, dim: int, config: HMRConfig | None = None) -> None:
-        config = config or HMRConfig()
         super().__init__(dim, config)
+        config = self.config
         hidden = config.hidden
         self.reach = config.window // 2
         self.n_gates = 4 + 2 * self.reach  # o, q, i and one per window position (f in the middle)

@@ -37,15 +37,13 @@ class LSTM3LRConfig:
             raise ValueError(f"hidden and layers must be >= 1, got {self.hidden}, {self.layers}")
 
 
-@register("lstm3lr")
+@register("lstm3lr", LSTM3LRConfig)
 class LSTM3LR(ForecastModel):
     """Stacked LSTM with a linear output, fed its own predictions."""
 
-    Config = LSTM3LRConfig
-
     def __init__(self, dim: int, config: LSTM3LRConfig | None = None) -> None:
-        config = config or self.Config()
         super().__init__(dim, config)
+        config = self.config
         self.lstm = LSTMStack(dim, config.hidden, config.layers)
         self.out = nn.Linear(config.hidden, dim)
 

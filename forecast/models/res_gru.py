@@ -39,15 +39,13 @@ class ResGRUConfig:
             raise ValueError(f"hidden must be >= 1, got {self.hidden}")
 
 
-@register("res_gru")
+@register("res_gru", ResGRUConfig)
 class ResGRU(ForecastModel):
     """Encoder GRU, untied decoder GRU cell, residual linear output."""
 
-    Config = ResGRUConfig
-
     def __init__(self, dim: int, config: ResGRUConfig | None = None) -> None:
-        config = config or ResGRUConfig()
         super().__init__(dim, config)
+        config = self.config
         self.encoder = nn.GRU(dim, config.hidden, batch_first=True)
         self.decoder = nn.GRUCell(dim, config.hidden)
         self.out = nn.Linear(config.hidden, dim)

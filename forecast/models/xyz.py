@@ -31,9 +31,8 @@ class XYZConfig(LSTM3LRConfig):
     residual: bool = True
 
 
-@register("xyz")
+@register("xyz", XYZConfig)
 class XYZ(LSTM3LR):
     """Stacked LSTM on joint coordinates with a residual output."""
 
-    Config = XYZConfig
     space = Space.POSITIONS

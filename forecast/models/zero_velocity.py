@@ -21,15 +21,11 @@ class ZeroVelocityConfig:
     """No hyper-parameters."""
 
 
-@register("zero_velocity")
+@register("zero_velocity", ZeroVelocityConfig)
 class ZeroVelocity(ForecastModel):
     """Repeat the last observed frame `horizon` times."""
 
-    Config = ZeroVelocityConfig
     trainable = False
-
-    def __init__(self, dim: int, config: ZeroVelocityConfig | None = None) -> None:
-        super().__init__(dim, config or ZeroVelocityConfig())
 
     def forward(self, observed: Tensor, horizon: int, feedback: Feedback | None = None) -> Tensor:
         self.check_input(observed, horizon)
