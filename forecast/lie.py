@@ -32,14 +32,20 @@ from scipy.spatial.transform import Rotation
 _SMALL_SQ = 1e-6
 
 
+# hat(omega) flattened row-major is omega @ _HAT: each entry is +-1 times one component, exact.
+_HAT = np.zeros((3, 9))
+_HAT[[2, 1, 2, 0, 1, 0], [1, 2, 3, 5, 6, 7]] = [-1, 1, 1, -1, -1, 1]
+
+
 def hat(omega: np.ndarray | torch.Tensor) -> np.ndarray | torch.Tensor:
     """Skew-symmetric matrix ``W`` with ``W @ x = omega x x``; numpy or torch, ``(..., 3, 3)``."""
-    x, y, z = omega[..., 0], omega[..., 1], omega[..., 2]
-    zero = x * 0
-    rows = [[zero, -z, y], [z, zero, -x], [-y, x, zero]]
     if isinstance(omega, torch.Tensor):
+        x, y, z = omega[..., 0], omega[..., 1], omega[..., 2]
+        zero = x * 0
+        rows = [[zero, -z, y], [z, zero, -x], [-y, x, zero]]
         return torch.stack([torch.stack(r, dim=-1) for r in rows], dim=-2)
-    return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
+    omega = np.asarray(omega)
+    return (omega @ _HAT).reshape(*omega.shape[:-1], 3, 3)
 
 
 def so3_exp(omega: np.ndarray) -> np.ndarray:

@@ -19,6 +19,7 @@ from collections.abc import Callable
 from typing import Any, ClassVar
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 from forecast.rollout import Space
@@ -88,6 +89,33 @@ class ForecastModel(nn.Module, abc.ABC):
 
 Feedback = Callable[[Tensor], Tensor]
 
+# The per-frame steps below call the kernels with the modules' own parameters instead of calling
+# the modules: a module call costs 10-20 us of Python on CPU (``__call__`` and its hook checks),
+# and a batch-1 forecast makes hundreds of them, a fifth of its time (``hmrsim bench stream``).
+# The kernels and so the numbers are the modules' own.
+
+
+def linear(layer: nn.Linear, x: Tensor) -> Tensor:
+    """``layer(x)``."""
+    return F.linear(x, layer.weight, layer.bias)
+
+
+def lstm_cell(
+    cell: nn.LSTMCell, x: Tensor, state: tuple[Tensor, Tensor] | None
+) -> tuple[Tensor, Tensor]:
+    """``cell(x, state)`` for a batched ``x`` (zero state when None)."""
+    if state is None:
+        zeros = x.new_zeros(x.shape[0], cell.hidden_size)
+        state = (zeros, zeros)
+    return torch.lstm_cell(x, state, cell.weight_ih, cell.weight_hh, cell.bias_ih, cell.bias_hh)
+
+
+def gru_cell(cell: nn.GRUCell, x: Tensor, state: Tensor | None) -> Tensor:
+    """``cell(x, state)`` for a batched ``x`` (zero state when None)."""
+    if state is None:
+        state = x.new_zeros(x.shape[0], cell.hidden_size)
+    return torch.gru_cell(x, state, cell.weight_ih, cell.weight_hh, cell.bias_ih, cell.bias_hh)
+
 
 def residual_rollout(
     step: Callable[[Tensor, Any], tuple[Tensor, Any]],
@@ -136,7 +164,7 @@ class LSTMStack(nn.Module):
         new_state = []
         inp = frame
         for layer, cell in enumerate(self.cells):
-            h, c = cell(inp, None if state is None else state[layer])
+            h, c = lstm_cell(cell, inp, None if state is None else state[layer])
             new_state.append((h, c))
             inp = h
         return inp, new_state

@@ -78,7 +78,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from . import register
-from .base import Feedback, ForecastModel, residual_rollout
+from .base import Feedback, ForecastModel, linear, lstm_cell, residual_rollout
 
 # The paper's hidden sizes where they differ from the human one.
 SPECIES_HIDDEN = {"fish": 800, "mouse": 100}
@@ -153,18 +153,24 @@ class HMR(ForecastModel):
         """State hierarchy on `frames` (B, T, D); returns h, c (B, T, H) and g, c_g (B, H)."""
         batch, length, _ = frames.shape
         hidden, n_gates = self.config.hidden, self.n_gates
-        x = self.embed(frames)
+        gates = n_gates * hidden
+        x = linear(self.embed, frames)
         h, c = x, x
         g = c_g = x.mean(dim=1)
-        wx = self.frame_w(x).view(batch * length, n_gates * hidden)
+        wx = linear(self.frame_w, x).view(batch * length, gates)
         x_cand = x.unsqueeze(2)
+        # The products of g and of h with their weights, each as one GEMM a step: [Z_k; Wg] g
+        # and [Zg_f; Zg_g; Zg_o] h_j, whose mean over frames is Zg hbar.
+        on_g = torch.cat([self.frame_z.weight, self.seq_w.weight])
+        on_g_bias = torch.cat([self.seq_w.bias.new_zeros(gates), self.seq_w.bias])
+        on_h = torch.cat([self.seq_z_frame.weight, self.seq_z_mean.weight])
         for _ in range(self.config.steps):
+            from_g = F.linear(g, on_g, on_g_bias)
+            from_h = F.linear(h, on_h)
             # Frame cells: one GEMM over every frame of every sequence; W x + b is reused.
-            base = (wx.view(batch, length, -1) + self.frame_z(g).unsqueeze(1)).view_as(wx)
             context = self._window(h).reshape(batch * length, -1)
-            pre = torch.addmm(base, context, self.frame_u.weight.t()).view(
-                batch, length, n_gates, hidden
-            )
+            pre = torch.addmm(wx, context, self.frame_u.weight.t()).view(batch, length, gates)
+            pre = (pre + from_g[:, None, :gates]).view(batch, length, n_gates, hidden)
             out_gate = torch.sigmoid(pre[:, :, 0])
             competing = self._compete(pre[:, :, 1:], dim=2)
             candidates = torch.cat(
@@ -175,11 +181,10 @@ class HMR(ForecastModel):
             h_new = out_gate * torch.tanh(c_new)
 
             # Sequence cell, from the same step n-1 values.
-            a_g, a_f, a_o = self.seq_w(g).chunk(3, dim=-1)
-            z_g, z_o = self.seq_z_mean(h.mean(dim=1)).chunk(2, dim=-1)
-            logits = torch.cat(
-                [(a_g + z_g).unsqueeze(1), a_f.unsqueeze(1) + self.seq_z_frame(h)], 1
-            )
+            a_g, a_f, a_o = from_g[:, gates:].chunk(3, dim=-1)
+            z_g, z_o = from_h[:, :, hidden:].mean(dim=1).chunk(2, dim=-1)
+            own = a_f.unsqueeze(1) + from_h[:, :, :hidden]
+            logits = torch.cat([(a_g + z_g).unsqueeze(1), own], dim=1)
             weights = self._compete(logits, dim=1)
             c_g = (weights * torch.cat([c_g.unsqueeze(1), c], dim=1)).sum(dim=1)
             g = torch.sigmoid(a_o + z_o) * torch.tanh(c_g)
@@ -197,9 +202,9 @@ class HMR(ForecastModel):
     def _step(
         self, frame: Tensor, state: tuple[tuple[Tensor, Tensor], tuple[Tensor, Tensor]]
     ) -> tuple[Tensor, tuple[tuple[Tensor, Tensor], tuple[Tensor, Tensor]]]:
-        first = self.dec1(frame, state[0])
-        second = self.dec2(first[0], state[1])
-        return self.out(second[0]), (first, second)
+        first = lstm_cell(self.dec1, frame, state[0])
+        second = lstm_cell(self.dec2, first[0], state[1])
+        return linear(self.out, second[0]), (first, second)
 
     def forward(self, observed: Tensor, horizon: int, feedback: Feedback | None = None) -> Tensor:
         self.check_input(observed, horizon)

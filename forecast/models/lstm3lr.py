@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from torch import Tensor, nn
 
 from . import register
-from .base import Feedback, ForecastModel, LSTMStack, residual_rollout
+from .base import Feedback, ForecastModel, LSTMStack, linear, residual_rollout
 
 
 @dataclass(frozen=True)
@@ -49,7 +49,7 @@ class LSTM3LR(ForecastModel):
 
     def _step(self, frame: Tensor, state: list) -> tuple[Tensor, list]:
         top, state = self.lstm(frame, state)
-        return self.out(top), state
+        return linear(self.out, top), state
 
     def forward(self, observed: Tensor, horizon: int, feedback: Feedback | None = None) -> Tensor:
         self.check_input(observed, horizon)

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from torch import Tensor, nn
 
 from . import register
-from .base import Feedback, ForecastModel, residual_rollout
+from .base import Feedback, ForecastModel, gru_cell, linear, residual_rollout
 
 
 @dataclass(frozen=True)
@@ -51,8 +51,8 @@ class ResGRU(ForecastModel):
         self.out = nn.Linear(config.hidden, dim)
 
     def _step(self, frame: Tensor, state: Tensor | None) -> tuple[Tensor, Tensor]:
-        state = self.decoder(frame, state)
-        return self.out(state), state
+        state = gru_cell(self.decoder, frame, state)
+        return linear(self.out, state), state
 
     def forward(self, observed: Tensor, horizon: int, feedback: Feedback | None = None) -> Tensor:
         self.check_input(observed, horizon)
