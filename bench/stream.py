@@ -4,8 +4,10 @@ Each shipped checkpoint is fed its shipped recording frame by frame at the model
 every push completes a grid frame and makes a new forecast); after a warm-up that fills the
 observed window, ``--pushes`` pushes are timed one by one. After every tenth, the batch path
 (``Forecaster.forecast`` on the same window, what each push would cost without a stream) is
-timed too, in alternation so that both see the same machine load. Run:
-``hmrsim bench stream [--json OUT] [--pushes N]``.
+timed too, in alternation so that both see the same machine load. ``--compile`` times streams
+made with ``compile=True`` (the network compiled for the stream's shape; the compile time is
+reported, not timed as a push). Run: ``hmrsim bench stream [--json OUT] [--pushes N]
+[--compile]``.
 """
 
 from __future__ import annotations
@@ -24,13 +26,15 @@ from forecast.streaming import StreamingForecaster
 RECORDINGS = {"cmu": "cmu_walking.npz", "fish": "fish_s6.npz", "mouse": "mouse_s2.npz"}
 
 
-def run(pushes: int = 1000, threads: int = 1) -> dict:
+def run(pushes: int = 1000, threads: int = 1, compile: bool = False) -> dict:
     torch.set_num_threads(threads)
     load = list(os.getloadavg())
     results = {}
     for name in shipped.checkpoint_names():
         frames = load_path(shipped.data_path(RECORDINGS[name.split("_")[0]]))[0].free
-        stream = StreamingForecaster.load(name, seconds=0.4, threads=threads)
+        started = time.perf_counter()
+        stream = StreamingForecaster.load(name, seconds=0.4, threads=threads, compile=compile)
+        made = time.perf_counter() - started
         warm = stream.forecaster.observed + 20
         n = warm + pushes
         times, batch = [], []
@@ -50,15 +54,17 @@ def run(pushes: int = 1000, threads: int = 1) -> dict:
         results[name] = {"p50_ms": float(np.percentile(ms, 50)),
                          "p99_ms": float(np.percentile(ms, 99)),
                          "frames": len(result.frames), "pushes": pushes,
-                         "batch_p50_ms": float(1000 * np.median(batch))}  # fmt: skip
+                         "batch_p50_ms": float(1000 * np.median(batch)),
+                         "construct_s": made}  # fmt: skip
     return {"machine": platform.processor() or platform.machine(), "torch_threads": threads,
-            "load_average": load, "models": results}  # fmt: skip
+            "compiled": compile, "load_average": load, "models": results}  # fmt: skip
 
 
 def format_table(result: dict) -> str:
     load = ", ".join(f"{v:.2f}" for v in result["load_average"])
-    lines = [f"one push (400 ms forecast), batch 1, {result['torch_threads']} thread(s), "
-             f"load average before {load}", "",
+    compiled = ", compiled" if result.get("compiled") else ""
+    lines = [f"one push (400 ms forecast), batch 1, {result['torch_threads']} thread(s)"
+             f"{compiled}, load average before {load}", "",
              f"{'checkpoint':<16}{'frames':>8}{'p50 ms':>10}{'p99 ms':>10}"
              f"{'batch p50 ms':>14}"]  # fmt: skip
     for name, r in result["models"].items():

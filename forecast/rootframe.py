@@ -26,7 +26,7 @@ from forecast import lie
 from forecast.skeleton import Skeleton
 
 ROOT = slice(0, 6)
-_TINY_ANGLE = 1e-9
+TINY_ANGLE = 1e-9
 
 
 def nearest_equivalent(omega: np.ndarray, near: np.ndarray) -> np.ndarray:
@@ -39,8 +39,8 @@ def nearest_equivalent(omega: np.ndarray, near: np.ndarray) -> np.ndarray:
     near = np.asarray(near, dtype=np.float64)
     theta = np.linalg.norm(omega, axis=-1, keepdims=True)
     near_norm = np.linalg.norm(near, axis=-1, keepdims=True)
-    fallback = np.where(near_norm > _TINY_ANGLE, near / np.maximum(near_norm, _TINY_ANGLE), 0.0)
-    axis = np.where(theta > _TINY_ANGLE, omega / np.maximum(theta, _TINY_ANGLE), fallback)
+    fallback = np.where(near_norm > TINY_ANGLE, near / np.maximum(near_norm, TINY_ANGLE), 0.0)
+    axis = np.where(theta > TINY_ANGLE, omega / np.maximum(theta, TINY_ANGLE), fallback)
     k = np.round(((axis * near).sum(-1, keepdims=True) - theta) / (2 * np.pi))
     return axis * (theta + 2 * np.pi * k)
 

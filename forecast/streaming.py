@@ -34,11 +34,20 @@ frame's root frame, so every input changes with every push, and a sliding window
 encoder afresh at the window's first frame; a state carried from earlier pushes would give a
 different forecast from the one the model was trained and tested on (docs/design.md has the
 per-model detail and the latency this leaves).
+
+Compiling. ``compile=True`` compiles the network with ``torch.compile`` for the stream's one
+input shape (a full window, batch 1) and horizon, at construction: a one-time cost of seconds to
+a minute, and a C++ compiler on the machine (PyTorch's CPU code generator needs one). On a CPU the
+network's time is mostly the Python and dispatch cost of hundreds of small operations, which the
+compiled code fuses: an HMR push takes about 30 % less (``hmrsim bench stream --compile``). The
+forecasts equal the uncompiled ones to float rounding (tested to 1e-6); pushes before the window
+is full run uncompiled, so that no other shape is compiled.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -51,7 +60,7 @@ from forecast import threads as torch_threads
 from forecast.errors import UserError
 from forecast.forecaster import Forecaster
 from forecast.rollout import Space
-from forecast.rootframe import ROOT, unwrap_rotvecs
+from forecast.rootframe import ROOT, TINY_ANGLE
 
 RESAMPLING = ("linear", "nearest")
 
@@ -90,7 +99,10 @@ class StreamingForecaster:
         max_carry: float = 0.2,
         resample: str = "linear",
         threads: int | None = 1,
+        compile: bool = False,
     ) -> None:
+        if not isinstance(compile, bool):
+            raise UserError(f"compile must be True or False, got {compile!r}")
         if resample not in RESAMPLING:
             raise UserError(f"resample must be one of {', '.join(RESAMPLING)}, got {resample!r}")
         if not (isinstance(max_carry, int | float) and max_carry >= 0 and math.isfinite(max_carry)):
@@ -124,7 +136,25 @@ class StreamingForecaster:
         self._bands = fc.error_bands(frames)
         for band in (self._bands or {}).values():
             band.flags.writeable = False  # one array for every result
+        self._compiled = self._compile() if compile else None
         self.reset()
+
+    def _compile(self) -> Callable[[torch.Tensor, int], torch.Tensor]:
+        """The network compiled for a full window and this horizon, run once (module
+        docstring)."""
+        fc = self.forecaster
+        model = torch.compile(fc.model, dynamic=False)
+        dummy = torch.zeros(1, fc.observed, fc.model.dim)
+        try:
+            with torch_threads.using(self.threads, "forecast"), torch.inference_mode():
+                model(dummy, self.horizon)
+        except Exception as exc:  # the compiler's errors have no common type
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise UserError(
+                f"{fc.source}: compile=True failed ({first}); it needs a working C++ compiler "
+                "(g++ or clang on the PATH, or $CXX): use compile=False"
+            ) from None
+        return model
 
     @classmethod
     def load(cls, source: str | Path, **options) -> StreamingForecaster:
@@ -309,11 +339,13 @@ class StreamingForecaster:
                 seen[:, self._ball] = np.moveaxis(_unwrap_to_last(joints), 1, 0)
         norm = fc.normalizer.normalize(seen) if fc.normalizer is not None else seen
         inp = torch.from_numpy(norm.astype(np.float32))[None]
+        full = self._compiled is not None and len(x) == fc.observed
+        model = self._compiled if full else fc.model
         with torch_threads.using(self.threads, "forecast"), torch.inference_mode():
-            out = fc.model(inp, self.horizon)[0].double().numpy()
+            out = model(inp, self.horizon)[0].double().numpy()
         pred = fc.normalizer.denormalize(out) if fc.normalizer is not None else out
         if fc.relative_root:
-            pred = self._from_root_frame(pred, x[-1, ROOT])
+            pred = self._from_root_frame(pred, R[-1], t[-1])
         return self._package(pred, len(x))
 
     def _package(self, pred: np.ndarray, observed: int) -> StreamForecast:
@@ -322,12 +354,13 @@ class StreamingForecaster:
         pred.flags.writeable = times.flags.writeable = False  # returned again until a new frame
         return StreamForecast(pred, times, observed, self._bands)
 
-    def _from_root_frame(self, frames: np.ndarray, ref_root: np.ndarray) -> np.ndarray:
-        """:func:`~forecast.rootframe.from_root_frame` for one forecast, about twice as fast:
-        the rotations' logarithm skips SciPy's re-orthonormalisation (these are exact rotations)
-        and the ball joints' angles are brought into [0, pi] without rotation matrices."""
-        E = lie.se3_exp(ref_root)
-        R_ref, t_ref = E[:3, :3], E[:3, 3]
+    def _from_root_frame(
+        self, frames: np.ndarray, R_ref: np.ndarray, t_ref: np.ndarray
+    ) -> np.ndarray:
+        """:func:`~forecast.rootframe.from_root_frame` for one forecast from the newest frame's
+        root transform ``(R_ref, t_ref)``, about twice as fast: the rotations' logarithm skips
+        SciPy's re-orthonormalisation (these are exact rotations) and the ball joints' angles
+        are brought into [0, pi] without rotation matrices."""
         R = R_ref @ lie.so3_exp(frames[:, 0:3])
         t = t_ref + frames[:, 3:6] @ R_ref.T
         omega = _so3_log(R)
@@ -367,12 +400,19 @@ def _unwrap_to_last(omega: np.ndarray) -> np.ndarray:
     The loop there takes, frame by frame backwards, the equivalent ``axis (theta + 2 pi k)``
     nearest the next frame's vector. Only the angles ``theta + 2 pi k`` need the loop (the axes
     are each frame's own), so it runs on those; and when every ``k`` is 0, which is almost
-    always, not at all."""
+    always, not at all. A zero rotation (a root that did not turn since the newest frame, a
+    repeated frame of a tracker) has no axis of its own: there it takes the next frame's, as
+    the loop does, and so the axis of the next frame that has one."""
     theta = np.linalg.norm(omega, axis=-1)
-    # A zero rotation (a root that did not turn since the newest frame) takes its neighbour's
-    # axis in the loop, with an angle within 1e-9 of 0 unless that neighbour's is beyond pi.
-    tiny = theta <= 1e-9
-    axis = np.where(tiny[..., None], 0.0, omega / np.maximum(theta, 1e-9)[..., None])
+    tiny = theta <= TINY_ANGLE
+    axis = np.where(tiny[..., None], 0.0, omega / np.maximum(theta, TINY_ANGLE)[..., None])
+    if tiny[..., :-1].any():
+        T = theta.shape[-1]
+        # For each frame, the first frame from it on with an axis (T where none is left).
+        index = np.where(tiny, T, np.arange(T))
+        source = np.minimum.accumulate(index[..., ::-1], axis=-1)[..., ::-1]
+        padded = np.concatenate([axis, np.zeros_like(axis[..., :1, :])], axis=-2)
+        axis = np.take_along_axis(padded, source[..., None], axis=-2)
     dots = (axis[..., :-1, :] * axis[..., 1:, :]).sum(-1)
     two_pi = 2 * np.pi
     angle = theta.copy()
@@ -381,8 +421,6 @@ def _unwrap_to_last(omega: np.ndarray) -> np.ndarray:
         for t in range(theta.shape[-1] - 2, -1, -1):
             k_t = np.round((dots[..., t] * angle[..., t + 1] - theta[..., t]) / two_pi)
             angle[..., t] = theta[..., t] + two_pi * k_t
-    if tiny[..., :-1].any() and np.any(np.abs(angle) >= np.pi):
-        return unwrap_rotvecs(omega, -1)
     out = axis * angle[..., None]
     out[..., -1, :] = omega[..., -1, :]
     return out

@@ -49,6 +49,31 @@ def assert_streams_like_batch(fc: Forecaster, frames: np.ndarray, times: np.ndar
     return compared
 
 
+def test_a_compiled_stream_forecasts_as_the_uncompiled_one():
+    fc = Forecaster.load("mouse_res_gru")
+    motion = recording("mouse")
+    compiled = StreamingForecaster(fc, seconds=0.4, compile=True)
+    plain = StreamingForecaster(fc, seconds=0.4)
+    full = 0
+    for i, frame in enumerate(motion.free[:80]):
+        a, b = compiled.push(frame, i / fc.fps), plain.push(frame, i / fc.fps)
+        if b is None:
+            assert a is None
+            continue
+        # Fused float32 kernels round differently: equal to float32 precision through the
+        # recurrence, not bit for bit; the root's translation (3:6) relative to its size.
+        scale = np.ones(b.frames.shape[1])
+        scale[3:6] = np.abs(b.frames[:, 3:6]).max()
+        np.testing.assert_allclose(a.frames / scale, b.frames / scale, rtol=0, atol=1e-5)
+        full += len(compiled.window) == fc.observed
+    assert full == 80 - fc.observed + 1
+
+
+def test_compile_must_be_a_bool():
+    with pytest.raises(UserError, match="compile must be True or False"):
+        StreamingForecaster(Forecaster.load("mouse_res_gru"), compile="yes")
+
+
 @pytest.mark.parametrize("name", shipped.checkpoint_names())
 def test_shipped_checkpoints_stream_like_the_batch_path(name):
     fc = Forecaster.load(name)
@@ -264,4 +289,7 @@ def test_fast_unwrap_equals_the_loop():
         walk = lie.so3_log(lie.so3_exp(np.cumsum(rng.normal(size=(4, 50, 3)) * 0.4, axis=1)))
         walk[:, rng.integers(0, 50, 5)] = 0.0  # frames that did not turn
         walk[0, -1] = 0.0  # as the root of the newest frame
+        start = rng.integers(0, 45)
+        walk[1, start : start + 4] = 0.0  # a tracker's repeated frames: a run of them
+        walk[2, -4:-1] = 0.0  # ... just before the newest frame
         np.testing.assert_allclose(_unwrap_to_last(walk), unwrap_rotvecs(walk, -1), atol=1e-9)

@@ -18,10 +18,12 @@ def register(subparsers: Subparsers) -> None:
                    help="timed pushes per checkpoint, after the warm-up (1000)")  # fmt: skip
     p.add_argument("--threads", type=positive_int, default=1,
                    help="torch intra-op threads (default 1)")  # fmt: skip
+    p.add_argument("--compile", action="store_true",
+                   help="time streams made with compile=True (needs a C++ compiler)")  # fmt: skip
     p.add_argument("--json", help="write the result as JSON")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    result = stream.run(args.pushes, args.threads)
+    result = stream.run(args.pushes, args.threads, args.compile)
     return report(stream.format_table(result), result, args.json)

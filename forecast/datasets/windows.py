@@ -302,7 +302,10 @@ class Normalizer:
             mean, std, index = self._consts(x)
             return (x.index_select(-1, index) - mean[index]) / std[index]
         x = np.asarray(x, dtype=np.float64)
-        return (x[..., self._index] - self.mean[self._index]) / self.std[self._index]
+        # C order whatever layout the fancy index picks, so that every caller hands the model
+        # the same strides (a compiled model is specialised on them; GEMM kernels round by them).
+        used = (x[..., self._index] - self.mean[self._index]) / self.std[self._index]
+        return np.ascontiguousarray(used)
 
     def denormalize(self, y):
         """``(..., D_used)`` model output -> ``(..., D)`` raw frames (dropped dims = their mean)."""
