@@ -38,7 +38,7 @@ def replay(args: argparse.Namespace) -> int:
     source = args.recording or shipped.data_path(DEFAULT_RECORDING)
     motion = load_path(source)[0]
     stream = StreamingForecaster.load(args.model or default_model(motion.skeleton.name),
-                                      seconds=args.seconds)  # fmt: skip
+                                      seconds=args.seconds, compile=args.compile)  # fmt: skip
     frames = model_arrays(motion, stream.forecaster.space)[: args.frames]
     rng = np.random.default_rng(0)
     times = np.arange(len(frames)) / motion.skeleton.fps
@@ -75,6 +75,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--frames", type=int, default=None, help="replay only the first N frames")
     parser.add_argument("--jitter", type=float, default=0.2,
                         help="timestamp noise, in frames (0.2)")  # fmt: skip
+    parser.add_argument("--compile", action="store_true",
+                        help="compile the network first (faster pushes; needs a C++ compiler)")
     args = parser.parse_args(argv)
     try:
         return replay(args)
