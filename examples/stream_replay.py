@@ -75,8 +75,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--frames", type=int, default=None, help="replay only the first N frames")
     parser.add_argument("--jitter", type=float, default=0.2,
                         help="timestamp noise, in frames (0.2)")  # fmt: skip
-    parser.add_argument("--compile", action="store_true",
-                        help="compile the network first (faster pushes; needs a C++ compiler)")
+    parser.add_argument(
+        "--compile",
+        action="store_true",
+        help="compile the network first (faster pushes; needs a C++ compiler)",
+    )
     args = parser.parse_args(argv)
     try:
         return replay(args)
