@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import re
 import subprocess
 import sys
@@ -10,9 +11,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def run_example(*args: str) -> subprocess.CompletedProcess:
+def run_example(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, str(ROOT / "examples" / "stream_replay.py"), *args],
-                          capture_output=True, text=True, timeout=300, cwd=ROOT)  # fmt: skip
+                          capture_output=True, text=True, timeout=300, cwd=ROOT,
+                          env=None if env is None else {**os.environ, **env})  # fmt: skip
 
 
 def test_stream_replay_prints_a_forecast_per_frame():
@@ -36,3 +38,11 @@ def test_stream_replay_reports_a_bad_file_in_one_line():
     done = run_example("no_such_file.npz")
     assert done.returncode == 2
     assert done.stderr.count("\n") == 1 and "no_such_file.npz" in done.stderr
+
+
+def test_stream_replay_compile_without_a_cxx_compiler_is_one_clear_error(tmp_path):
+    # A fresh process and an empty compile cache, so that the compiler is really needed.
+    env = {"CXX": "/nonexistent/g++", "TORCHINDUCTOR_CACHE_DIR": str(tmp_path)}
+    done = run_example("--model", "mouse_res_gru", "--compile", "--frames", "5", env=env)
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.count("\n") == 1 and "needs a working C++ compiler" in done.stderr
