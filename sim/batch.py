@@ -65,18 +65,22 @@ _REFERENCES: dict[tuple, object] = {}
 
 class PartialFailure(UserError):
     """Some rollouts could not be scored (``failed``: path -> message); every other one's line
-    is in the JSON-lines file."""
+    is in the JSON-lines file ``out`` (None: a file that is not kept, the caller shows them)."""
 
     SHOWN = 5  # failures named in the message; all of them are in ``failed``
 
-    def __init__(self, out: Path, scored: int, failed: dict[str, str]) -> None:
-        self.failed = failed
-        listed = "; ".join(f"{p}: {m}" for p, m in list(failed.items())[: self.SHOWN])
+    def __init__(self, out: Path | None, scored: int, failed: dict[str, str]) -> None:
+        self.out, self.scored, self.failed = out, scored, failed
+        # Loader messages already name their file; the others get it in front.
+        named = [m if m.startswith(p) else f"{p}: {m}" for p, m in failed.items()]
+        listed = "; ".join(named[: self.SHOWN])
         if len(failed) > self.SHOWN:
             listed += f"; and {len(failed) - self.SHOWN} more"
+        others = "the other one is" if scored == 1 else f"the other {scored} are"
+        where = f"in {out}" if out is not None else "shown above"
         super().__init__(
-            f"{len(failed)} of {scored + len(failed)} rollouts could not be scored (the other "
-            f"{scored} are in {out}): {listed}"
+            f"{len(failed)} of {scored + len(failed)} rollouts could not be scored ({others} "
+            f"{where}): {listed}"
         )
 
 

@@ -108,6 +108,11 @@ def test_a_bad_rollout_is_reported_and_the_others_scored(rollouts, tmp_path, cap
     captured = capsys.readouterr()
     assert code == 2 and "r1b.npz" in captured.err and "Traceback" not in captured.err
     assert "mean naturalness" in captured.out
+    # Without --jsonl the lines go to a temporary file, which the message does not name.
+    code = main(["score", str(folder)])
+    captured = capsys.readouterr()
+    assert code == 2 and "(the other 2 are shown above)" in captured.err
+    assert "hmrsim-score-" not in captured.err and captured.err.count(str(bad)) == 1
 
 
 def test_a_failure_message_names_the_first_few_and_counts_the_rest() -> None:
@@ -117,3 +122,4 @@ def test_a_failure_message_names_the_first_few_and_counts_the_rest() -> None:
     assert text.startswith("8 of 11 rollouts could not be scored (the other 3 are in s.jsonl)")
     assert "r4.npz" in text and "r5.npz" not in text and text.endswith("and 3 more")
     assert error.failed == failed
+    assert "(the other one is in s.jsonl)" in str(batch.PartialFailure(Path("s.jsonl"), 1, failed))

@@ -95,6 +95,8 @@ def run(args: argparse.Namespace) -> int:
     if scored:
         _print_many(scored, records, args)
     if failure is not None:
+        if args.jsonl is None:  # the temporary file is gone: name none
+            raise batch.PartialFailure(None, failure.scored, failure.failed)
         raise failure
     return 0
 
