@@ -3,9 +3,14 @@ loop at 25-60 Hz)::
 
     stream = StreamingForecaster.load("mouse_hmr", seconds=0.4)
     for frame, t in sensor:                 # frame: (D,) raw, t: seconds, increasing
-        result = stream.push(frame, t)      # None until the model has enough frames
+        result = stream.push(frame, t)      # None until the window is full
         if result is not None:
             act_on(result.frames, result.times, result.bands)
+
+Warm-up. A forecast needs ``min_frames`` grid frames, by default the model's whole observed
+window (what it was trained, validated and given its bands on); until then a push returns None.
+A smaller ``min_frames`` (down to what the network accepts) forecasts sooner, from a shorter
+window than the model knows; such forecasts carry no bands.
 
 Timestamps. Frames may arrive jittered, faster or slower than the model's rate, or with frames
 missing; they are resampled onto the model's grid ``t0 + k / fps`` (``t0``: the first frame's
@@ -77,8 +82,9 @@ class StreamForecast:
     ``frames``: ``(H, D)`` raw frames in the model's space, float64; ``times``: ``(H,)`` their
     timestamps, on the caller's clock; ``observed``: grid frames the forecast was made from;
     ``bands``: quantile -> ``(H, J)`` joint-position error bound (:mod:`forecast.bands`; NaN past
-    the bands' horizon), or None when the checkpoint has none; ``carried``: joint name ->
-    seconds since the joint was last seen, for each joint whose newest value is carried."""
+    the bands' horizon), or None when the checkpoint has none or the window is not yet full;
+    ``carried``: joint name -> seconds since the joint was last seen, for each joint whose
+    newest value is carried."""
 
     frames: np.ndarray
     times: np.ndarray
@@ -100,6 +106,7 @@ class StreamingForecaster:
         resample: str = "linear",
         threads: int | None = 1,
         compile: bool = False,
+        min_frames: int | None = None,
     ) -> None:
         if not isinstance(compile, bool):
             raise UserError(f"compile must be True or False, got {compile!r}")
@@ -114,6 +121,17 @@ class StreamingForecaster:
         if isinstance(frames, bool) or not isinstance(frames, int) or frames < 1:
             raise UserError(f"frames must be a whole number >= 1, got {frames!r}")
         self.forecaster = fc = forecaster
+        least, window = fc.model.min_observed, fc.observed
+        if min_frames is None:
+            min_frames = window
+        if isinstance(min_frames, bool) or not isinstance(min_frames, int) or not (
+            least <= min_frames <= window
+        ):
+            raise UserError(
+                f"min_frames must be a whole number from {least} to {window} (the model's "
+                f"window), got {min_frames!r}"
+            )
+        self.min_frames = min_frames
         self.horizon = frames
         self.max_carry = float(max_carry)
         self.resample = resample
@@ -319,7 +337,7 @@ class StreamingForecaster:
 
     def _forecast(self) -> StreamForecast | None:
         fc = self.forecaster
-        if self._count < fc.model.min_observed:
+        if self._count < self.min_frames:
             return None
         lo, hi = self._start, self._start + self._count
         x = self._frames[lo:hi]
@@ -352,7 +370,8 @@ class StreamingForecaster:
         last = self._t0 + (self._grid - 1) * self.dt
         times = last + self.dt * np.arange(1, self.horizon + 1)
         pred.flags.writeable = times.flags.writeable = False  # returned again until a new frame
-        return StreamForecast(pred, times, observed, self._bands)
+        full = observed == self.forecaster.observed  # the bands hold for full windows only
+        return StreamForecast(pred, times, observed, self._bands if full else None)
 
     def _from_root_frame(
         self, frames: np.ndarray, R_ref: np.ndarray, t_ref: np.ndarray

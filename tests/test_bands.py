@@ -34,7 +34,7 @@ def test_every_shipped_checkpoint_has_bands(name):
     assert np.all(out[0.9][:-2] >= out[0.5][:-2]) and np.isnan(out[0.9][-2:]).all()
     assert (out[0.9][:-2, 0] == 0).all()  # the root is exact in the root frame
     stream = StreamingForecaster(fc, seconds=0.4)
-    frames = np.zeros((3, fc.raw_dim))
+    frames = np.zeros((fc.observed, fc.raw_dim))
     for i, frame in enumerate(frames):
         result = stream.push(frame, i / fc.fps)
     np.testing.assert_array_equal(result.bands[0.9], out[0.9][: len(result.frames)])

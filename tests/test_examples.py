@@ -23,15 +23,15 @@ def test_stream_replay_prints_a_forecast_per_frame():
     lines = done.stdout.splitlines()
     assert "mouse_s2.npz" in lines[0] and "mouse_hmr" in lines[0]
     forecasts = [line for line in lines[1:] if line.startswith("t=")]
-    assert 55 <= len(forecasts) <= 59  # from the second grid frame on (HMR needs two)
+    assert len(forecasts) == 60 - 50 + 1  # once the model's 50-frame window is full
     assert re.search(r"10 frames to \d+\.\d+ s, 90 % band at \d+ ms: \d+\.\d data", forecasts[-1])
 
 
 def test_stream_replay_reads_a_recording_given_on_the_command_line():
     recording = ROOT / "forecast" / "assets" / "data" / "cmu_walking.npz"
-    done = run_example(str(recording), "--model", "cmu_res_gru", "--frames", "30", "--speed", "0")
+    done = run_example(str(recording), "--model", "cmu_res_gru", "--frames", "80", "--speed", "0")
     assert done.returncode == 0, done.stderr
-    assert done.stdout.count("24 frames to") == 30
+    assert done.stdout.count("24 frames to") == 80 - 50 + 1
 
 
 def test_stream_replay_reports_a_bad_file_in_one_line():

@@ -30,7 +30,7 @@ def test_streaming_example_runs_verbatim(capsys):
     assert len(code.strip().splitlines()) <= 12
     exec(compile(code, "README.md", "exec"), {})
     lines = capsys.readouterr().out.splitlines()
-    assert len(lines) == 60  # Res-GRU forecasts from the first frame on (HMR from the second)
+    assert len(lines) == 60 - 50 + 1  # from the 50th frame on, when the window is full
     assert re.fullmatch(r"to \d+\.\d\d s: 10 frames, band \d+\.\d", lines[-1])
 
 

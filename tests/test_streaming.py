@@ -34,8 +34,9 @@ def jittered_times(n: int, fps: float, seed: int = 0) -> np.ndarray:
 
 
 def assert_streams_like_batch(fc: Forecaster, frames: np.ndarray, times: np.ndarray) -> int:
-    """Push every frame; after each, the forecast equals Forecaster.forecast on the window."""
-    stream = StreamingForecaster(fc, seconds=0.4)
+    """Push every frame; after each, the forecast equals Forecaster.forecast on the window
+    (from the fewest frames the network takes, so that short windows are compared too)."""
+    stream = StreamingForecaster(fc, seconds=0.4, min_frames=fc.model.min_observed)
     compared = 0
     for frame, t in zip(frames, times, strict=True):
         result = stream.push(frame, t)
@@ -67,6 +68,23 @@ def test_a_compiled_stream_forecasts_as_the_uncompiled_one():
         np.testing.assert_allclose(a.frames / scale, b.frames / scale, rtol=0, atol=1e-5)
         full += len(compiled.window) == fc.observed
     assert full == 80 - fc.observed + 1
+
+
+def test_no_forecast_until_the_window_is_full_unless_asked_and_then_no_bands():
+    fc = Forecaster.load("mouse_hmr")
+    frames = recording("mouse").free[: fc.observed]
+    full, early = StreamingForecaster(fc), StreamingForecaster(fc, min_frames=2)
+    for i, frame in enumerate(frames):
+        a, b = full.push(frame, i / fc.fps), early.push(frame, i / fc.fps)
+        assert (a is None) == (i + 1 < fc.observed)
+        assert (b is None) == (i + 1 < 2)
+        if b is not None:
+            assert (b.bands is None) == (i + 1 < fc.observed)
+    assert a.bands is not None and a.observed == b.observed == fc.observed
+    np.testing.assert_array_equal(a.frames, b.frames)
+    for bad in (1, fc.observed + 1, 2.5, True):
+        with pytest.raises(UserError, match="min_frames must be a whole number from 2 to 50"):
+            StreamingForecaster(fc, min_frames=bad)
 
 
 def test_compile_must_be_a_bool():
@@ -131,7 +149,7 @@ def test_on_grid_timestamps_keep_the_frames():
 def test_epoch_clock_timestamps_lose_no_frame():
     fc = Forecaster.load("mouse_res_gru")
     frames = recording("mouse").free[:60]
-    stream = StreamingForecaster(fc)
+    stream = StreamingForecaster(fc, min_frames=1)
     start = 1.7e9  # seconds since 1970: k / fps is rounded to about 2e-7 s there
     for i, frame in enumerate(frames):
         result = stream.push(frame, start + i / fc.fps)
@@ -269,7 +287,8 @@ def test_pushes_faster_than_the_rate_reuse_the_forecast():
 
 def test_results_are_read_only():
     stream = StreamingForecaster.load("mouse_res_gru")
-    result = stream.push(np.zeros(12), 0.0)
+    for i in range(stream.forecaster.observed):
+        result = stream.push(np.zeros(12), i / stream.forecaster.fps)
     for array in (result.frames, result.times, result.bands[0.9]):
         with pytest.raises(ValueError, match="read-only"):
             array[0] = 1.0
