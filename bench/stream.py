@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import os
 import platform
+import sys
 import time
 
 import numpy as np
@@ -26,11 +27,19 @@ from forecast.streaming import StreamingForecaster
 RECORDINGS = {"cmu": "cmu_walking.npz", "fish": "fish_s6.npz", "mouse": "mouse_s2.npz"}
 
 
-def run(pushes: int = 1000, threads: int = 1, compile: bool = False) -> dict:
+def run(
+    pushes: int = 1000, threads: int = 1, compile: bool = False, progress: bool = False
+) -> dict:
+    """``progress``: a line on stderr as each checkpoint starts and ends."""
     torch.set_num_threads(threads)
     load = list(os.getloadavg())
     results = {}
-    for name in shipped.checkpoint_names():
+    names = shipped.checkpoint_names()
+    for index, name in enumerate(names, 1):
+        if progress:
+            doing = "compiling, then pushing" if compile else "pushing"
+            print(f"[{index}/{len(names)}] {name}: {doing} ...", end="", file=sys.stderr,
+                  flush=True)  # fmt: skip
         frames = load_path(shipped.data_path(RECORDINGS[name.split("_")[0]]))[0].free
         started = time.perf_counter()
         stream = StreamingForecaster.load(name, seconds=0.4, threads=threads, compile=compile)
@@ -56,6 +65,8 @@ def run(pushes: int = 1000, threads: int = 1, compile: bool = False) -> dict:
                          "frames": len(result.frames), "pushes": pushes,
                          "batch_p50_ms": float(1000 * np.median(batch)),
                          "construct_s": made}  # fmt: skip
+        if progress:
+            print(f" p99 {results[name]['p99_ms']:.1f} ms", file=sys.stderr, flush=True)
     return {"machine": platform.processor() or platform.machine(), "torch_threads": threads,
             "compiled": compile, "load_average": load, "models": results}  # fmt: skip
 
@@ -65,10 +76,13 @@ def format_table(result: dict) -> str:
     compiled = ", compiled" if result.get("compiled") else ""
     lines = [f"one push (400 ms forecast), batch 1, {result['torch_threads']} thread(s)"
              f"{compiled}, load average before {load}", "",
-             f"{'checkpoint':<16}{'frames':>8}{'p50 ms':>10}{'p99 ms':>10}"
+             f"{'checkpoint':<20}{'frames':>8}{'p50 ms':>10}{'p99 ms':>10}"
              f"{'batch p50 ms':>14}"]  # fmt: skip
     for name, r in result["models"].items():
-        lines.append(f"{name:<16}{r['frames']:>8}{r['p50_ms']:>10.2f}{r['p99_ms']:>10.2f}"
+        lines.append(f"{name:<20}{r['frames']:>8}{r['p50_ms']:>10.2f}{r['p99_ms']:>10.2f}"
                      f"{r['batch_p50_ms']:>14.2f}")  # fmt: skip
-    lines.append("batch: Forecaster.forecast on the same window, timed after every tenth push")
+    lines.append(
+        "batch path: Forecaster.forecast on the same window, timed after every tenth "
+        "push, in alternation with the stream"
+    )
     return "\n".join(lines)

@@ -37,6 +37,8 @@ def default_model(skeleton_name: str) -> str:
 def replay(args: argparse.Namespace) -> int:
     source = args.recording or shipped.data_path(DEFAULT_RECORDING)
     motion = load_path(source)[0]
+    if args.compile:
+        print("compiling the network for this stream (once; seconds to a minute)", flush=True)
     stream = StreamingForecaster.load(args.model or default_model(motion.skeleton.name),
                                       seconds=args.seconds, compile=args.compile)  # fmt: skip
     frames = model_arrays(motion, stream.forecaster.space)[: args.frames]

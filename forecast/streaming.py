@@ -124,8 +124,10 @@ class StreamingForecaster:
         least, window = fc.model.min_observed, fc.observed
         if min_frames is None:
             min_frames = window
-        if isinstance(min_frames, bool) or not isinstance(min_frames, int) or not (
-            least <= min_frames <= window
+        if (
+            isinstance(min_frames, bool)
+            or not isinstance(min_frames, int)
+            or not (least <= min_frames <= window)
         ):
             raise UserError(
                 f"min_frames must be a whole number from {least} to {window} (the model's "

@@ -10,6 +10,7 @@ ground truth and the forecasts, with their scores) and plot the score timelines;
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -68,6 +69,7 @@ def run_species(
     size,
     progress: bool,
     threads: int | None = None,
+    log: Callable[[str], None] | None = None,
 ) -> dict:
     from sim.plots import plot_timeline  # matplotlib, loaded only by a run (not by --help)
 
@@ -102,6 +104,11 @@ def run_species(
         }
         rollouts.append(rollout)
         reports.append(report)
+        if log is not None:
+            log(f"{species} {method}: {seconds:g} s forecast in {forecast_s:.1f} s, "
+                f"naturalness {report.score:.1f}")  # fmt: skip
+    if log is not None:
+        log(f"{species}: rendering {species}.mp4")
     video = render(rollouts, out / f"{species}.mp4", size=size, seconds=video_seconds,
                    progress=progress, reports=reports)  # fmt: skip
     result["video"] = video.name
@@ -175,7 +182,10 @@ def run(
     size: tuple[int, int] = DEFAULT_SIZE,
     progress: bool = True,
     threads: int | None = None,
+    log: Callable[[str], None] | None = None,
 ) -> dict:
+    """Forecast, score and render each species' demo into ``out``; ``log`` receives a line as
+    each forecast is scored and each video starts."""
     for sp in species:
         if sp not in SPECIES:
             raise UserError(f"unknown species {sp!r}; choose {', '.join(SPECIES)} or all")
@@ -187,7 +197,7 @@ def run(
     report = {"seconds": seconds, "species": {}}
     for sp in species:
         report["species"][sp] = run_species(
-            sp, out, seconds, video_seconds, size, progress, threads
+            sp, out, seconds, video_seconds, size, progress, threads, log
         )
     report["elapsed_seconds"] = time.perf_counter() - started
     write_json(out / "report.json", report)

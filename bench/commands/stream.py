@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 from bench import stream
 from bench.commands.output import report
@@ -25,5 +26,5 @@ def register(subparsers: Subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    result = stream.run(args.pushes, args.threads, args.compile)
+    result = stream.run(args.pushes, args.threads, args.compile, progress=sys.stderr.isatty())
     return report(stream.format_table(result), result, args.json)

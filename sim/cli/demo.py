@@ -33,7 +33,7 @@ def register(subparsers: Subparsers) -> None:
                    help="length of each video (default 20; 0: the whole forecast)")  # fmt: skip
     size = "x".join(map(str, DEFAULT_SIZE))
     p.add_argument("--size", default=size, help=f"video size (default {size})")
-    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument("--quiet", action="store_true", help="no progress lines or bars")
     add_threads_option(p, "forecast")
     p.set_defaults(func=run)
 
@@ -47,7 +47,9 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--size {args.size!r}: expected WIDTHxHEIGHT") from None
     video_seconds = None if args.video_seconds <= 0 else args.video_seconds
     progress = not args.quiet and sys.stderr.isatty()  # no bar noise in logs
-    report = demo.run(args.out, species, args.seconds, video_seconds, size, progress, args.threads)
+    log = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
+    report = demo.run(args.out, species, args.seconds, video_seconds, size, progress, args.threads,
+                      log)  # fmt: skip
     print(demo.summary_markdown(report))
     print(f"wrote {Path(args.out).resolve()}: report.json, summary.md, rollouts, scores, videos")
     return 0
