@@ -17,8 +17,8 @@ PLAUSIBLE_SCORE = 50.0
 
 OVERALL_VS_TIMELINE = (
     "the overall score rates the whole forecast at once, so a fault anywhere counts against all "
-    "of it; the timeline rates each second on its own, so its mean is higher where faults are "
-    "confined to some seconds"
+    "of it; the timeline rates each second on its own (freezing aside: a frozen second is one "
+    "that never moves again), so its mean is higher where faults are confined to some seconds"
 )
 
 
