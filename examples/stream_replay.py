@@ -42,6 +42,8 @@ def replay(args: argparse.Namespace) -> int:
     stream = StreamingForecaster.load(args.model or default_model(motion.skeleton.name),
                                       seconds=args.seconds, compile=args.compile)  # fmt: skip
     frames = model_arrays(motion, stream.forecaster.space)[: args.frames]
+    # The animals' tracks are in the trackers' own units: "data" says only that.
+    unit = "data units" if motion.skeleton.units == "data" else motion.skeleton.units
     rng = np.random.default_rng(0)
     times = np.arange(len(frames)) / motion.skeleton.fps
     times += rng.uniform(-args.jitter, args.jitter, len(times)) / motion.skeleton.fps
@@ -57,7 +59,7 @@ def replay(args: argparse.Namespace) -> int:
             continue
         band = "" if result.bands is None else (
             f", 90 % band at {1000 * (result.times[-1] - t):.0f} ms: "
-            f"{np.nanmax(result.bands[0.9][-1]):.1f} {motion.skeleton.units} (worst joint)"
+            f"{np.nanmax(result.bands[0.9][-1]):.1f} {unit} (worst joint)"
         )  # fmt: skip
         carried = f", carried: {', '.join(result.carried)}" if result.carried else ""
         print(f"t={t:7.3f} s  {len(result.frames)} frames to {result.times[-1]:.3f} s"

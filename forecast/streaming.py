@@ -254,7 +254,8 @@ class StreamingForecaster:
                 )
             cols = np.isin(self._joint_of, missing)
             x[cols] = self._last_frame[cols]
-            carried = {self._joint_names[j]: t - float(self._seen[j]) for j in missing}
+            # Rounded to the microsecond: float differences of timestamps carry noise digits.
+            carried = {self._joint_names[j]: round(t - float(self._seen[j]), 6) for j in missing}
         return x, t, carried, missing
 
     def push(self, frame: np.ndarray, t: float) -> StreamForecast | None:

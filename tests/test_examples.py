@@ -24,7 +24,9 @@ def test_stream_replay_prints_a_forecast_per_frame():
     assert "mouse_s2.npz" in lines[0] and "mouse_hmr" in lines[0]
     forecasts = [line for line in lines[1:] if line.startswith("t=")]
     assert len(forecasts) == 60 - 50 + 1  # once the model's 50-frame window is full
-    assert re.search(r"10 frames to \d+\.\d+ s, 90 % band at \d+ ms: \d+\.\d data", forecasts[-1])
+    assert re.search(
+        r"10 frames to \d+\.\d+ s, 90 % band at \d+ ms: \d+\.\d data units", forecasts[-1]
+    )
 
 
 def test_stream_replay_reads_a_recording_given_on_the_command_line():

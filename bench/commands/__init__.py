@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 
 from bench.commands import api, plausibility, render, scale, speed, stream, threads, trajectory
-from sim.cli.arguments import Subparsers
+from sim.cli.arguments import Parser, Subparsers
 
 # In the order the group's description lists them.
 BENCHMARKS = (speed, plausibility, render, api, threads, scale, stream, trajectory)
@@ -29,7 +29,7 @@ def register(subparsers: Subparsers) -> None:
         "Run 'hmrsim bench NAME --help' for a benchmark's options.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    # Plain argparse parsers: a benchmark's usage errors print its usage, as they always have.
-    sub = p.add_subparsers(dest="benchmark", required=True, parser_class=argparse.ArgumentParser)
+    # The command line's own parser class: a usage error is one line, as for every command.
+    sub = p.add_subparsers(dest="benchmark", required=True, parser_class=Parser)
     for benchmark in sorted(BENCHMARKS, key=lambda b: b.NAME):
         benchmark.register(sub)

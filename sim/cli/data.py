@@ -117,7 +117,8 @@ def run_info(args: argparse.Namespace) -> int:
         for split, s in report["splits"].items():
             f = s["frames"]
             print(
-                f"  {split}: {s['sequences']} sequences, {f['total']} frames "
+                f"  {split}: {s['sequences']} sequence{'' if s['sequences'] == 1 else 's'}, "
+                f"{f['total']} frames "
                 f"(min/median/max {f['min']}/{f['median']:g}/{f['max']}); standard: {s['standard']}"
             )
             if "skeleton" in s:
@@ -199,7 +200,8 @@ def run_convert(args: argparse.Namespace) -> int:
             raise UserError(f"--frames {args.frames!r}: selects no frames")
     save_npz(out, motions)
     frames = sum(m.num_frames for m in motions)
-    print(f"wrote {out}: {len(motions)} sequences, {frames} frames")
+    plural = "" if len(motions) == 1 else "s"
+    print(f"wrote {out}: {len(motions)} sequence{plural}, {frames} frames")
     return 0
 
 
