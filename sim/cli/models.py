@@ -39,9 +39,11 @@ def run(args: argparse.Namespace) -> int:
     print(format_table(entries, markdown=args.markdown))
     if not args.markdown:
         names = ", ".join(sorted(models.MODELS))
-        print("\nratio: the validation loss over zero-velocity's on the same held-out windows "
-              "(below 1 beats it there); the README's Accuracy section gives the test-set "
-              "figures, where a model above 1 on validation may still beat zero-velocity.")
+        print(
+            "\nratio: the validation loss over zero-velocity's on the same held-out windows "
+            "(below 1 beats it there); the README's Accuracy section gives the test-set "
+            "figures, where a model above 1 on validation may still beat zero-velocity."
+        )
         print("\nUse a name with 'hmrsim predict --model NAME' or 'hmrsim evaluate --methods "
               f"NAME'; architectures for 'hmrsim train --model': {names}")  # fmt: skip
     return 0
