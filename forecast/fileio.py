@@ -133,6 +133,10 @@ def read_npz(path: str | Path, what: str = ".npz file") -> dict[str, np.ndarray]
     if not path.is_file():
         raise DataError(f"{path}: no such {what}")
     if not zipfile.is_zipfile(path):
+        with path.open("rb") as f:
+            started = f.read(4) == b"PK\x03\x04"  # a zip's first entry, without its directory
+        if started:
+            raise DataError(f"{path}: truncated or damaged .npz archive (its end is missing)")
         raise DataError(f"{path}: not an .npz archive (a {what} is written by numpy.savez)")
     try:
         with zipfile.ZipFile(path) as archive:

@@ -94,6 +94,10 @@ def test_npz_shape_and_key_problems(tmp_path):
     (tmp_path / "e.npz").write_text("not a zip")
     with pytest.raises(DataError, match=r"e.npz: not an .npz archive"):
         datasets.load_npz(tmp_path / "e.npz")
+    whole = (tmp_path / "d.npz").read_bytes()
+    (tmp_path / "f.npz").write_bytes(whole[: len(whole) // 2])  # an interrupted copy
+    with pytest.raises(DataError, match=r"f.npz: truncated or damaged .npz archive"):
+        datasets.load_npz(tmp_path / "f.npz")
 
 
 def test_missing_data_folder_says_where_to_get_it(tmp_path):
