@@ -15,6 +15,7 @@ $(STAMP): pyproject.toml
 	@ldconfig -p | grep -q 'libEGL.so.1' || { [ "$$(id -u)" = 0 ] && apt-get update -qq && \
 		apt-get install -y -qq libegl1 libegl-mesa0 libgl1-mesa-dri >/dev/null; } || \
 		echo "warning: no libEGL; install libegl1 libegl-mesa0 for offscreen rendering"
+	@echo "setup: a virtual environment in $(VENV) with the CPU build of torch and the pinned dependencies (1-2 minutes the first time)"
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install --quiet --quiet --upgrade pip
 	$(BIN)/pip install --quiet --quiet torch==2.13.0

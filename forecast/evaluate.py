@@ -16,6 +16,7 @@ window's full predicted length, as Martinez et al.'s code does (100 frames for `
 
 from __future__ import annotations
 
+import difflib
 import math
 from dataclasses import dataclass
 
@@ -25,7 +26,7 @@ from tqdm import tqdm
 from forecast import datasets, kinematics, lie, metrics, poses
 from forecast import threads as torch_threads
 from forecast.datasets.base import WindowSet
-from forecast.errors import UserError
+from forecast.errors import CheckpointError, UserError
 from forecast.forecaster import Forecaster, Projection
 from forecast.rollout import Space
 from forecast.skeleton import Skeleton
@@ -54,6 +55,16 @@ def parse_methods(items: list[str]) -> list[MethodSpec]:
     if len(set(labels)) != len(labels):
         raise UserError(f"--methods: repeated labels in {', '.join(items)}")
     return specs
+
+
+def _load(source: str) -> Forecaster:
+    """The forecaster of a method; a misspelt ``zero_velocity`` is named as such."""
+    try:
+        return Forecaster.load(source)
+    except CheckpointError as exc:
+        if difflib.get_close_matches(source, ["zero_velocity"], n=1, cutoff=0.8):
+            raise CheckpointError(f"{exc}; or did you mean zero_velocity?") from None
+        raise
 
 
 def load_forecaster(
@@ -162,7 +173,7 @@ def run(
     ds = datasets.get(dataset)
     specs = parse_methods(methods)
     # Checkpoints first: a bad one fails before the (possibly long) data loading.
-    loaded = [None if s.source == "zero_velocity" else Forecaster.load(s.source) for s in specs]
+    loaded = [None if s.source == "zero_velocity" else _load(s.source) for s in specs]
     ws = ds.test_windows(data_dir, protocol, observed=observed, progress=progress)
     if not ws.windows:
         raise UserError(f"{ws.describe()}: no test windows available ({'; '.join(ws.missing)})")

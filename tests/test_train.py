@@ -154,6 +154,12 @@ def test_evaluate_real_cmu_zero_velocity(data_dir, tmp_path):
     assert all(0 < a < b for a, b in zip(avg, avg[1:], strict=False))
 
 
+def test_a_misspelt_zero_velocity_is_named(capsys):
+    assert main(["evaluate", "--dataset", "synthetic-mouse", "--methods", "zero_velocty"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and err.endswith("or did you mean zero_velocity?")
+
+
 def test_a_file_that_is_not_a_rollout_is_one_clear_error(tmp_path, capsys):
     bad = tmp_path / "bad.npz"
     bad.write_text("not an archive")
