@@ -45,8 +45,9 @@ input shape (a full window, batch 1) and horizon, at construction: a one-time co
 a minute, and a C++ compiler on the machine (PyTorch's CPU code generator needs one). On a CPU the
 network's time is mostly the Python and dispatch cost of hundreds of small operations, which the
 compiled code fuses: an HMR push takes about 30 % less (``hmrsim bench stream --compile``). The
-forecasts equal the uncompiled ones to float rounding (tested to 1e-6); pushes before the window
-is full run uncompiled, so that no other shape is compiled.
+forecasts equal the uncompiled ones to float32 rounding (relative 1e-5, tested), not bit for bit;
+forecasts from a shorter window (``min_frames``) run uncompiled, so that no other shape is
+compiled.
 """
 
 from __future__ import annotations
