@@ -44,7 +44,7 @@ Compiling. ``compile=True`` compiles the network with ``torch.compile`` for the 
 input shape (a full window, batch 1) and horizon, at construction: a one-time cost of seconds to
 a minute, and a C++ compiler on the machine (PyTorch's CPU code generator needs one). On a CPU the
 network's time is mostly the Python and dispatch cost of hundreds of small operations, which the
-compiled code fuses: an HMR push takes about 30 % less (``hmrsim bench stream --compile``). The
+compiled code fuses: an HMR push takes 24-34 % less (``hmrsim bench stream --compile``). The
 forecasts equal the uncompiled ones to float32 rounding (relative 1e-5, tested), not bit for bit;
 forecasts from a shorter window (``min_frames``) run uncompiled, so that no other shape is
 compiled.
